@@ -11,6 +11,9 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 from skimage.measure import ransac
 
 from needlebend.longitudinal import (
@@ -248,3 +251,107 @@ def test_wiener_equals_scipy(size):
     with np.errstate(divide="ignore", invalid="ignore"):  # scipy divides by the flat patch's zero variance
         expected = scipy_wiener(image, size)
     np.testing.assert_allclose(wiener(image, size), expected, rtol=0, atol=1e-12)
+
+
+def test_wiener_in_float32_stays_within_float_rounding_of_scipy():
+    from scipy.signal import wiener as scipy_wiener
+
+    from needlebend.longitudinal import wiener
+
+    rng = np.random.default_rng(11)
+    image = rng.random((120, 160))
+    image[40:60, 20:90] = 0.25
+    with np.errstate(divide="ignore", invalid="ignore"):
+        expected = scipy_wiener(image, 5)
+    out = wiener(image.astype(np.float32), 5)
+    assert out.dtype == np.float32
+    np.testing.assert_allclose(out, expected, rtol=0, atol=2e-6)
+
+
+def _candidates_reference(filled, contrast, max_width_px, min_extent_px):
+    """Step 3 written the slow, obvious way: pieces by find_objects, then a loop over columns."""
+    from scipy import ndimage as ndi
+
+    mask = filled & (contrast > 0)
+    labels, n = ndi.label(mask, structure=np.ones((3, 3), dtype=bool))
+    for k, sl in enumerate(ndi.find_objects(labels), start=1):
+        if sl[1].stop - sl[1].start < min_extent_px:
+            mask[labels == k] = False
+    u, v, w = [], [], []
+    for col in range(mask.shape[1]):
+        rows = np.flatnonzero(mask[:, col])
+        if rows.size == 0:
+            continue
+        for run in np.split(rows, np.flatnonzero(np.diff(rows) != 1) + 1):
+            if run.size > max_width_px:
+                continue
+            vals = np.maximum(contrast[run, col], 0.0).astype(float)
+            centre = float(np.sum(vals * run) / vals.sum()) if vals.sum() > 0 else run[0] + 0.5 * (run.size - 1)
+            u.append(col)
+            v.append(centre)
+            w.append(vals.sum() / run.size)
+    return np.array(u, float), np.array(v), np.array(w)
+
+
+@pytest.mark.parametrize("polarity", ["dark", "bright"])
+def test_candidate_points_equal_a_per_column_loop(polarity):
+    from skimage.filters import sobel
+
+    from needlebend.longitudinal import _candidates, _filled_contour, _local_contrast, enhance, wiener
+
+    sc = scene(polarity, 12)
+    img, _ = longitudinal_image(sc, 12)
+    cfg = SegmentSettings()
+    f = wiener(enhance(img), cfg.wiener_size)
+    r = cfg.needle_radius_m / H
+    filled = _filled_contour(sobel(f), r, cfg.edge_percentile)
+    contrast = _local_contrast(f, r)
+    if polarity == "dark":
+        contrast = -contrast
+    u, v, w, _ = _candidates(filled, contrast, cfg.max_width_m / H, cfg.min_extent_m / H)
+    ru, rv, rw = _candidates_reference(filled, contrast, cfg.max_width_m / H, cfg.min_extent_m / H)
+    assert u.size > 100
+    np.testing.assert_array_equal(u, ru)
+    np.testing.assert_allclose(v, rv, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(w, rw, rtol=1e-6, atol=1e-9)
+
+
+@given(
+    w=hnp.arrays(np.float64, st.integers(1, 60), elements=st.floats(0.0, 10.0)),
+    fraction=st.floats(0.0, 1.2),
+)
+def test_fewest_points_over_is_the_smallest_sufficient_set(w, fraction):
+    from needlebend.longitudinal import _fewest_points_over
+
+    score = fraction * float(w.sum())
+    k = _fewest_points_over(w, score)
+    top = np.sort(w)[::-1]
+    if k <= w.size:
+        assert top[:k].sum() > score
+        assert top[: k - 1].sum() <= score
+    else:
+        assert k == w.size + 1 and w.sum() <= score
+
+
+@pytest.mark.parametrize("ratio, m", [(0.5, 2), (0.2, 2), (0.2, 3), (0.05, 3)])
+def test_ransac_trials_reach_the_confidence_and_no_fewer(ratio, m):
+    from needlebend.longitudinal import _ransac_trials
+
+    n = _ransac_trials(ratio, m, 0.99)
+    miss = lambda k: (1.0 - ratio**m) ** k  # noqa: E731 - chance that k samples all hold an outlier
+    assert miss(n) <= 0.01 < miss(n - 1)
+    assert _ransac_trials(1.0, m, 0.99) == 1
+    assert _ransac_trials(0.0, m, 0.99) >= 10**9
+
+
+def test_auto_polarity_finds_the_same_tip_as_the_polarity_given():
+    """The bounded search of the second polarity (trial budget, weighted samples) changes no answer here."""
+    for polarity in ("dark", "bright"):
+        for seed in (13, 14, 15):
+            sc = scene(polarity, seed)
+            img, truth = longitudinal_image(sc, seed)
+            given_ = segment(img, H, entry_px=sc.entry_px, inserted_length_m=sc.inserted_length_m, polarity=polarity)
+            auto = segment(img, H, entry_px=sc.entry_px, inserted_length_m=sc.inserted_length_m)
+            assert auto.polarity == polarity
+            np.testing.assert_allclose(auto.tip_px, given_.tip_px, atol=1e-9)
+            assert tip_error_mm(auto.tip_px, truth.tip_px) <= 0.5

@@ -32,7 +32,16 @@ size. Steps, one function each:
    drawn points, and the first curve that qualifies is the needle). Without
    an entry, of the curves that qualify the one with the largest summed
    contrast of its inliers wins (short echoes have few, reverberations are
-   fainter).
+   fainter). RANSAC's trials see at most ``RANSAC_POINTS`` points, drawn
+   without replacement with probability growing with their contrast (heavier
+   points likelier, so a trial's inlier count tracks the score); the inliers
+   are then counted on all points. Once a needle is found, a curve that could
+   still outscore it needs at least k points, k the fewest of the heaviest
+   points whose weights sum past its score: the trials are capped at the
+   number that draws an all-inlier sample from k of the points left with
+   RANSAC's own confidence (0.99), and the search ends when fewer than k
+   are left. With ``polarity="auto"`` the second polarity is searched with
+   the first one's needle as that bound.
 5. The tip: by arc length when the inserted length is known
    (``method="arc-length"``), else where the needle's intensity along the
    fitted curve ends (``method="intensity"``): the first point after which the
@@ -269,16 +278,24 @@ def wiener(image: np.ndarray, size: int) -> np.ndarray:
     mean of σ²; the output is μ + (1 − ν/σ²)(x − μ) where σ² ≥ ν, else μ.
     scipy computes the window sums with a general N-D correlation (FFT for
     this size); a separable box filter gives the same numbers (the tests check
-    agreement to 1e-12) in about half the time, which keeps segmentation of a
-    640×480 frame within its 50 ms budget.
+    agreement to 1e-12 in float64) in about a third of the time. A float32
+    image is filtered in float32 (within 2e-6 of float64 on [0, 1] images),
+    any other in float64; the result has that dtype.
     """
-    x = np.asarray(image, dtype=float)
+    x = np.asarray(image)
+    x = x.astype(np.float32 if x.dtype == np.float32 else np.float64, copy=False)
     mean = ndi.uniform_filter(x, size, mode="constant", cval=0.0)
-    var = ndi.uniform_filter(x * x, size, mode="constant", cval=0.0) - mean * mean
-    noise = float(np.mean(var))
+    var = ndi.uniform_filter(x * x, size, mode="constant", cval=0.0)
+    var -= mean * mean
+    noise = x.dtype.type(np.mean(var, dtype=np.float64))
+    # gain 1 - ν/σ² where σ² ≥ ν, else 0 (the output is then μ); a zero noise power leaves x as it is
+    np.maximum(var, noise, out=var)
     with np.errstate(divide="ignore", invalid="ignore"):
-        out = mean + (1.0 - noise / var) * (x - mean)
-    return np.where(var < noise, mean, out)
+        gain = np.where(var > 0, 1.0 - noise / var, 1.0).astype(x.dtype, copy=False)
+    out = x - mean
+    out *= gain
+    out += mean
+    return out
 
 
 def candidate_points(
@@ -324,14 +341,16 @@ def _local_contrast(filtered: np.ndarray, radius_px: float) -> np.ndarray:
     return filtered - ndi.uniform_filter(filtered, size)
 
 
-def _candidates(filled: np.ndarray, contrast: np.ndarray, max_width_px: float, min_extent_px: float):
+def _contrast_noise(contrast: np.ndarray) -> float:
+    """The image's contrast noise: 1.4826 x the median absolute contrast (same for both polarities)."""
+    return 1.4826 * float(np.median(np.abs(contrast[::2, ::2])))
+
+
+def _candidates(filled: np.ndarray, contrast: np.ndarray, max_width_px: float, min_extent_px: float, noise=None):
     """Step 3 from the filled contour and the contrast: see :func:`candidate_points`."""
-    noise = 1.4826 * float(np.median(np.abs(contrast[::2, ::2])))
+    if noise is None:
+        noise = _contrast_noise(contrast)
     mask = filled & (contrast > 0)
-    labels, n = ndi.label(mask, structure=np.ones((3, 3), dtype=bool))
-    if n:
-        extent = np.array([sl[1].stop - sl[1].start for sl in ndi.find_objects(labels)])
-        mask = np.r_[False, extent >= min_extent_px][labels]
     # runs along each column: in the transposed mask, padded with False at each column's
     # ends, a run is a stretch of consecutive flat indices (ordered by column, then row)
     n_rows, n_cols = mask.shape
@@ -344,10 +363,20 @@ def _candidates(filled: np.ndarray, contrast: np.ndarray, max_width_px: float, m
     first = np.r_[0, np.flatnonzero(np.diff(idx) != 1) + 1]
     width = np.diff(np.r_[first, idx.size])
     col_all, row_all = idx // stride, idx % stride - 1
+    # a run lies inside one 8-connected piece of the mask: drop the runs of pieces whose
+    # extent along the rows is short (speckle, small echoes)
+    labels, n = ndi.label(mask, structure=np.ones((3, 3), dtype=bool))
+    piece = labels[row_all[first], col_all[first]]
+    col = col_all[first]
+    lo = np.full(n + 1, n_cols)
+    hi = np.full(n + 1, -1)
+    np.minimum.at(lo, piece, col)
+    np.maximum.at(hi, piece, col)
+    long_piece = (hi - lo + 1) >= min_extent_px
     vals = np.maximum(contrast[row_all, col_all], 0.0).astype(np.float64)
     m0 = np.add.reduceat(vals, first)
     m1 = np.add.reduceat(vals * row_all, first)
-    keep = width <= max_width_px
+    keep = (width <= max_width_px) & long_piece[piece]
     first, width, m0, m1 = first[keep], width[keep], m0[keep], m1[keep]
     if first.size == 0:
         return np.empty(0), np.empty(0), np.empty(0), noise
@@ -401,8 +430,32 @@ def border_margin(radius_px: float) -> float:
     return max(10.0, 4.0 * radius_px)
 
 
-#: Most points RANSAC's trials see (a random subset; inliers are counted on all).
+#: Most points RANSAC's trials see (a contrast-weighted random subset; inliers are counted on all).
 RANSAC_POINTS = 600
+
+
+#: RANSAC's confidence of having drawn one all-inlier sample of the best curve.
+STOP_PROBABILITY = 0.99
+
+
+def _fewest_points_over(w: np.ndarray, score: float) -> int:
+    """Fewest points whose weights can sum to more than ``score`` (``w.size + 1`` if none can)."""
+    total = np.cumsum(np.sort(w)[::-1])
+    return int(np.searchsorted(total, score, side="right")) + 1
+
+
+def _ransac_trials(inlier_ratio: float, min_samples: int, probability: float) -> int:
+    """Trials that draw one all-inlier sample with ``probability`` (the RANSAC formula).
+
+    ``N = log(1 - p) / log(1 - e^m)`` for an inlier ratio ``e`` and samples of ``m`` points,
+    the same rule :func:`skimage.measure.ransac` stops by.
+    """
+    good = min(max(inlier_ratio, 0.0), 1.0) ** min_samples
+    if good >= 1.0:
+        return 1
+    if good <= 0.0:
+        return 10**9
+    return max(1, int(math.ceil(math.log(1.0 - probability) / math.log1p(-good))))
 
 
 def _is_needle(c: _Curve, extent, margin, gap, entry_uv, tol) -> bool:
@@ -461,21 +514,32 @@ def fit_needle(
     for _ in range(settings.max_curves):
         if remaining.size < max(settings.min_inliers, 3):
             break
-        if float(w[remaining].sum()) <= best_score:
-            break  # no curve from what is left can outscore the best needle candidate
+        trials = settings.max_trials
+        if best_score > 0.0:
+            # a curve that outscores the best needle holds at least k of what is left (the k
+            # heaviest points just exceed its score): enough trials to draw an all-inlier
+            # sample from such a curve with RANSAC's own confidence, and none if k exceeds it
+            k = max(_fewest_points_over(w[remaining], best_score), settings.min_inliers)
+            if k > remaining.size:
+                break
+            trials = min(trials, _ransac_trials(k / remaining.size, min_samples, STOP_PROBABILITY))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            # RANSAC's trials on at most RANSAC_POINTS randomly thinned points (a regular stride
+            # RANSAC's trials on at most RANSAC_POINTS randomly drawn points (a regular stride
             # would alias with the rows of a column: every third point is the same wall); inliers from all
             step = max(1, int(math.ceil(remaining.size / RANSAC_POINTS)))
-            sub = remaining if step == 1 else np.sort(rng.choice(remaining, RANSAC_POINTS, replace=False))
+            if step == 1:
+                sub = remaining
+            else:  # weighted, without replacement (Efraimidis-Spirakis keys): heavier points likelier
+                keys = rng.exponential(size=remaining.size) / np.maximum(w[remaining], 1e-12)
+                sub = np.sort(remaining[np.argpartition(keys, RANSAC_POINTS)[:RANSAC_POINTS]])
             model, inl = ransac(
                 (u[sub], v[sub]),
                 model_class,
                 min_samples=min_samples,
                 residual_threshold=settings.residual_px,
-                max_trials=settings.max_trials,
-                stop_probability=0.99,
+                max_trials=trials,
+                stop_probability=STOP_PROBABILITY,
                 rng=rng,
             )
         if model is None or inl is None or np.count_nonzero(inl) < settings.min_inliers // step:
@@ -653,8 +717,7 @@ def segment(
     if polarity not in POLARITIES:
         raise ValueError(f"polarity must be one of {', '.join(POLARITIES)} (got {polarity!r})")
     enhanced = enhance(img)
-    with np.errstate(divide="ignore", invalid="ignore"):  # flat windows: wiener returns their mean
-        filtered = wiener(enhanced, settings.wiener_size).astype(np.float32)
+    filtered = wiener(enhanced, settings.wiener_size)  # float32, as the enhanced image
     edges = sobel(filtered)  # |sobel| is the same for both polarities (wiener(1 - x) = 1 - wiener(x))
     if axis == "y":
         filtered, edges = filtered.T, edges.T
@@ -668,8 +731,9 @@ def segment(
     # the filled contour and |contrast| do not depend on the polarity: compute them once
     filled = _filled_contour(edges, radius_px, settings.edge_percentile)
     contrast = _local_contrast(filtered, radius_px)
+    noise = _contrast_noise(contrast)
     candidates = {
-        pol: _candidates(filled, -contrast if pol == "dark" else contrast, settings.max_width_m / h, settings.min_extent_m / h)
+        pol: _candidates(filled, -contrast if pol == "dark" else contrast, settings.max_width_m / h, settings.min_extent_m / h, noise)
         for pol in tries
     }
     # with auto, the polarity with more candidate weight first: a needle found there bounds the
