@@ -257,8 +257,8 @@ def demo_chain_cmd(plot, force, as_json, preset, seed, sampled_depth_mm, keep):
                   f"  (probe following the tip, a frame every {measure.us_step * 1e3:g} mm)\n"
                   f"tracked: needle found in {100 * r.found_fraction:.0f} % of the frames, "
                   f"error median {np.nanmedian(np.abs(tr_err)):.3f} mm, max {np.nanmax(np.abs(tr_err)):.3f} mm\n"
-                  f"identified from the frame at {r.observation[0] * 1e3:g} mm (tracked {r.observation[1] * 1e3:.3f} mm), "
-                  f"Q = {r.tip_load:.4g} N (seed Table I):\n"
+                  f"identified from the frame at {r.observation[0] * 1e3:g} mm (tracked {r.observation[1] * 1e3:.3f} mm),\n"
+                  f"  Q = {r.tip_load:.4g} N (seed Table I):\n"
                   f"  seed's pattern search k0 = {res.k0:.5g}, k1 = {res.k1:.4g}")
     table = Table(title=f"tip deflection, frames → tracked → predicted from one frame ({preset})")
     for c in ("depth (mm)", "truth (mm)", "tracked (mm)", "predicted (mm)", "error (mm)"):
