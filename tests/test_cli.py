@@ -497,7 +497,40 @@ def test_module_identify_json_in_a_real_process(tmp_path):
         (["free-space", "--gauge", "18", "--youngs-gpa", "1e9", "--load-n", "1"], "--youngs-gpa"),
         (["predict", "--gauge", "18", "--tip-load-n", "1", "--k0", "1", "--k1", "-1e300"], "--k1"),
         (["identify", "--gauge", "18", "--tip-load-n", "1", "--observe", "50:0.5", "--k1", "11"], "--k1"),
+        (["predict", "--gauge", "18", "--tip-load-n", "1e9", "--k0", "0", "--k1", "1.5"], "--tip-load-n"),
+        (["identify", "--gauge", "18", "--tip-load-n", "600", "--observe", "60:1.5"], "--tip-load-n"),
     ],
 )
 def test_out_of_range_magnitudes_are_usage_errors(capsys, argv, option):
     assert_usage_error(capsys, argv, option)
+
+
+@pytest.mark.parametrize(
+    "argv, option",
+    [
+        (["demo", "--plot", "{f}/d.png"], "--plot"),
+        (["demo-chain", "--plot", "{f}/c.png"], "--plot"),
+        (["demo-chain", "--dataset", "{f}/ds"], "--dataset"),
+        (["identify", *G18, "--tip-load-n", "1.47", "--observe", "60:1.5", "--plot", "{f}/x.png"], "--plot"),
+        (["virtual-sensor", "{data}/ft_uniform.csv", "--model", "3", *G18, "--out", "{f}/o.csv"], "--out"),
+        (["virtual-sensor", "{data}/ft_uniform.csv", "--model", "3", *G18, "--plot", "{f}/o.png"], "--plot"),
+        (["simulate", "--preset", "gelatin", "--insertions", "1", "--out", "{f}/s"], "--out"),
+    ],
+)
+def test_an_output_under_a_regular_file_is_refused_before_any_work(capsys, tmp_path, argv, option):
+    """The output's folder cannot be made (a part of the path is a file): one line, exit 2, nothing run."""
+    blocker = tmp_path / "afile"
+    blocker.write_text("not a folder")
+    data = Path(__file__).resolve().parents[1] / "docs" / "data"
+    args = [a.format(f=blocker, data=data) for a in argv]
+    assert_usage_error(capsys, args, option)
+    assert blocker.read_text() == "not a folder"
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs Linux's /dev/full")
+def test_a_full_disk_is_one_line_not_a_traceback(capsys):
+    data = Path(__file__).resolve().parents[1] / "docs" / "data"
+    code, out, err = run(capsys, "virtual-sensor", data / "ft_uniform.csv", "--model", "3", *G18, "--out", "/dev/full", "--force")
+    assert code == 2, (code, out, err)
+    assert "Traceback" not in err and len(err.splitlines()) == 1
+    assert err.startswith("error: ") and "No space left on device" in err

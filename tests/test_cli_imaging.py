@@ -218,13 +218,13 @@ def test_segment_intensity_and_table_and_overlay(group, cam, tmp_path):
     assert "tip" in res.output and "intensity" in res.output
     img = iio.imread(out_png)
     assert img.shape == (240, 320, 3) and np.any(np.all(img == (255, 40, 40), axis=-1))
-    assert_usage_error(group, ["segment", cam["png"], "--mm-per-px", "0.2", "--overlay", out_png], "exists; pass --force")
+    assert_usage_error(group, ["segment", cam["png"], "--mm-per-px", "0.2", "--overlay", out_png], "pass --force to replace it")
     assert run(group, "segment", cam["png"], "--mm-per-px", "0.2", "--overlay", out_png, "--force").exit_code == 0
 
 
 def test_segment_overlay_never_replaces_the_image(group, cam):
     before = cam["png"].read_bytes()
-    assert_usage_error(group, ["segment", cam["png"], "--mm-per-px", "0.2", "--overlay", cam["png"], "--force"], "is an input file")
+    assert_usage_error(group, ["segment", cam["png"], "--mm-per-px", "0.2", "--overlay", cam["png"], "--force"], "must not be an input file")
     assert cam["png"].read_bytes() == before
 
 

@@ -379,7 +379,6 @@ def test_bad_frame_holds_and_flags_the_estimate(truth):
     frames = Frames(seed=8)
     try:
         peer = RawPeer(svc.source.port)
-        tips = []
         for j in range(20, 40):
             peer.send(depth_msg(truth.depth[j], j).pack() + image_msg(frames(truth.tip_lateral[j]), truth.depth[j], j).pack())
             assert peer.receive("NeedlebendStatus") is not None

@@ -193,7 +193,7 @@ def camera():
     "kwargs, match",
     [
         ({"pixel_spacing_m": 0.0}, r"pixel spacing must be in \(0, 0.01\] m"),
-        ({"pixel_spacing_m": float("nan")}, "pixel spacing must be finite"),
+        ({"pixel_spacing_m": float("nan")}, "pixel spacing must be a finite number in"),
         ({"entry_px": (500.0, 10.0)}, r"entry point must be inside the image, x in \[0, 399\]"),
         ({"entry_px": (1.0, 2.0, 3.0)}, "entry_px must be"),
         ({"inserted_length_m": -0.01}, r"inserted length must be in \(0, 10\] m"),

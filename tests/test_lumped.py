@@ -220,6 +220,26 @@ def test_free_space_bad_load(seed_needle):
             model(seed_needle).free_space_deflection(bad)
 
 
+def test_tip_load_beyond_the_limit_is_refused(seed_needle):
+    """|Q|·L²/EI <= MAX_TIP_LOAD in every entry that takes a tip load; the limit itself is accepted."""
+    from needlebend.lumped import MAX_TIP_LOAD
+
+    m = model(seed_needle)
+    limit = MAX_TIP_LOAD * SEED_EI / SEED_LENGTH**2
+    assert m.max_tip_load == pytest.approx(limit, rel=1e-12)
+    for q in (1.001 * limit, -1.001 * limit):
+        for call in (
+            lambda: m.tip_deflection(0.1, q, 1e3, 1.5),
+            lambda: m.tip_deflection([0.05, 0.1], q, 1e3, 1.5),
+            lambda: m.tip_path([0.05, 0.1], q, 1e3, 1.5),
+            lambda: m.shape(0.1, q, 1e3, 1.5),
+            lambda: m.depth_evaluator(0.1, 1.5)(q, 1e3),
+        ):
+            with pytest.raises(ValueError, match=r"tip_load must be in \[-"):
+                call()
+    assert np.isfinite(m.tip_deflection(0.1, limit, 1e3, 1.5))
+
+
 # ----------------------------------------------------------------------------- tissue, k0 = 0
 @pytest.mark.parametrize("scheme", SCHEMES)
 @pytest.mark.parametrize("depth,q", [(0.14, 1.47), (0.1403, 1.47), (0.05, 0.8), (0.2, -1.0)])
@@ -243,7 +263,6 @@ def test_seed_case_paper_error_and_hencky_error(seed_needle):
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_no_tissue_tip_position_and_angle_vs_elastica(seed_needle, scheme):
     lat_ref, ax_ref, ang_ref = el.follower_load_cantilever(Q_SEED, D_SEED, SEED_EI)
-    order = 1 if scheme == "paper" else 2
     ang_err, ax_err = [], []
     for n in NS:
         m = model(seed_needle, n, scheme)

@@ -179,7 +179,7 @@ def frames():
     [
         ({"pixel_spacing_m": 0.0}, r"pixel spacing x must be in \(0, 0.01\] m"),
         ({"pixel_spacing_m": -1e-4}, "pixel spacing x must be in"),
-        ({"pixel_spacing_m": float("nan")}, "pixel spacing x must be finite"),
+        ({"pixel_spacing_m": float("nan")}, r"pixel spacing x must be a finite number in \(0, 0.01\] m \(got nan\)"),
         ({"pixel_spacing_m": (1e-4, 1e-4, 1e-4)}, "pixel_spacing_m must be one value or"),
         ({"needle_radius_m": 0.0}, r"needle_radius_m must be in \(0, 0.01\] m"),
         ({"start_px": (500, 10)}, r"start_px must be inside the image, x in \[0, 239\]"),

@@ -11,38 +11,50 @@ import math
 import numpy as np
 
 
-def _as_float(name: str, value) -> float:
+def _shown(value) -> str:
+    """``value`` for an error message: numbers as plain numbers (not ``np.float64(...)``)."""
+    if isinstance(value, (bool, np.bool_)):
+        return repr(value)
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return f"{float(value):g}"
+    return repr(value)
+
+
+def _as_float(name: str, value, want: str = "") -> float:
+    """``value`` as a finite float; the error names the allowed values ``want`` (e.g. "> 0 m")."""
+    what = f"a number {want}" if want else "a number"
     try:
         x = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number (got {value!r})") from None
+        raise ValueError(f"{name} must be {what} (got {_shown(value)})") from None
     if not math.isfinite(x):
-        raise ValueError(f"{name} must be finite (got {value!r})")
+        raise ValueError(f"{name} must be {'finite' if not want else 'a finite number ' + want} (got {_shown(value)})")
     return x
 
 
 def check_positive(name: str, value, unit: str = "") -> float:
     """Return ``value`` as a float, or raise if it is not finite and > 0."""
-    x = _as_float(name, value)
+    x = _as_float(name, value, f"> 0{' ' + unit if unit else ''}")
     if x <= 0:
-        raise ValueError(f"{name} must be > 0{' ' + unit if unit else ''} (got {value!r})")
+        raise ValueError(f"{name} must be > 0{' ' + unit if unit else ''} (got {_shown(value)})")
     return x
 
 
 def check_in_range(name: str, value, lo: float, hi: float, unit: str = "", closed_low: bool = False) -> float:
     """Return ``value`` as a float, or raise unless lo < value <= hi (lo <= value if ``closed_low``)."""
-    x = _as_float(name, value)
+    u = f" {unit}" if unit else ""
+    want = f"in {'[' if closed_low else '('}{lo:g}, {hi:g}]{u}"
+    x = _as_float(name, value, want)
     if not ((x >= lo if closed_low else x > lo) and x <= hi):
-        u = f" {unit}" if unit else ""
-        raise ValueError(f"{name} must be in {'[' if closed_low else '('}{lo:g}, {hi:g}]{u} (got {value!r})")
+        raise ValueError(f"{name} must be {want} (got {_shown(value)})")
     return x
 
 
 def check_nonnegative(name: str, value, unit: str = "") -> float:
     """Return ``value`` as a float, or raise if it is not finite and >= 0."""
-    x = _as_float(name, value)
+    x = _as_float(name, value, f">= 0{' ' + unit if unit else ''}")
     if x < 0:
-        raise ValueError(f"{name} must be >= 0{' ' + unit if unit else ''} (got {value!r})")
+        raise ValueError(f"{name} must be >= 0{' ' + unit if unit else ''} (got {_shown(value)})")
     return x
 
 

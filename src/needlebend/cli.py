@@ -5,7 +5,8 @@ names say so); everything is converted to SI at this edge. ``--json`` prints
 one JSON object for programs; otherwise rich tables for people.
 
 Bad input exits with code 2 and one line ``error: ...`` naming the field and
-the allowed range; no traceback.
+the allowed range; a file that cannot be read or written, with one line naming
+it and the system's reason; no traceback.
 """
 
 from __future__ import annotations
@@ -23,8 +24,8 @@ from rich.table import Table
 
 from . import __version__
 from .identification import METHODS, identify, reachable_deflection
-from .lumped import K1_RANGE, MAX_DEAD_LOAD, SCHEMES, LumpedModel
-from .cli_common import build_needle, finite, in_range, needle_options
+from .lumped import K1_RANGE, MAX_DEAD_LOAD, MAX_TIP_LOAD, SCHEMES, LumpedModel
+from .cli_common import build_needle, finite, in_range, needle_options, output_file
 from .needle import Needle
 
 STANDARD_GRAVITY = 9.80665  # m/s², for --mass-g
@@ -90,21 +91,14 @@ def build_model(gauge, length_mm, r_out_mm, r_in_mm, youngs_gpa, material, n_lin
     return LumpedModel(needle, n_links, scheme)
 
 
-def _check_output(path: str | None, force: bool) -> Path | None:
-    if path is None:
-        return None
-    out = Path(path)
-    if out.suffix.lower() not in (".png", ".svg", ".pdf"):
-        raise click.UsageError(f"--plot must end in .png, .svg or .pdf (got {path!r})")
-    if out.exists() and not force:
-        raise click.UsageError(f"--plot {path!r} exists; pass --force to replace it")
-    if out.is_dir():
-        raise click.UsageError(f"--plot {path!r} is a directory")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise click.UsageError(f"--plot {path!r}: cannot create its folder ({exc.strerror})") from None
-    return out
+def tip_load_option(model: LumpedModel, tip_load_n: float) -> float:
+    """--tip-load-n checked against the needle's limit (|Q|·L²/EI <= MAX_TIP_LOAD), N."""
+    limit = model.max_tip_load
+    if not (math.isfinite(tip_load_n) and 0 < tip_load_n <= limit):
+        raise click.UsageError(
+            f"--tip-load-n must be in (0, {limit:.4g}] N for this needle (Q·L²/EI <= {MAX_TIP_LOAD:g}; got {tip_load_n:g})"
+        )
+    return tip_load_n
 
 
 def _emit_json(obj) -> None:
@@ -166,7 +160,7 @@ def free_space(load_n, mass_g, as_json, **needle_opts):
 def predict(tip_load_n, k0, k1, depths_mm, as_json, **needle_opts):
     """Predicted tip deflection against insertion depth for known k0, k1."""
     model = build_model(**needle_opts)
-    q = finite("--tip-load-n", tip_load_n, positive=True)
+    q = tip_load_option(model, tip_load_n)
     finite("--k0", k0, nonneg=True)
     in_range("--k1", k1, *K1_RANGE, "", closed_low=True)
     depths = parse_depths_mm(depths_mm, needle_opts["length_mm"])
@@ -205,7 +199,7 @@ def _path_table(title, depths, defl, band=None) -> Table:
 def identify_cmd(tip_load_n, observe, k1, method, predict_to_mm, step_mm, plot, force, as_json, **needle_opts):
     """Identify k0, k1 from observed deflections and predict the tip path."""
     model = build_model(**needle_opts)
-    q = finite("--tip-load-n", tip_load_n, positive=True)
+    q = tip_load_option(model, tip_load_n)
     in_range("--k1", k1, *K1_RANGE, "", closed_low=True)
     length_mm = needle_opts["length_mm"]
     if predict_to_mm is None:
@@ -226,7 +220,7 @@ def identify_cmd(tip_load_n, observe, k1, method, predict_to_mm, step_mm, plot, 
                 f"--observe {d:g}:{v:g}: deflection must be in (0, {reach:.4g}) mm, "
                 f"the range any k0 >= 0 reaches at {d:g} mm"
             )
-    out = _check_output(plot, force)
+    out = output_file("--plot", plot, force)
     result = identify(model, q, [(d / 1e3, v / 1e3) for d, v in obs_mm], k1=k1, method=method)
     depths = parse_depths_mm(f"0:{predict_to_mm!r}:{step_mm!r}", length_mm, name="--predict-to-mm/--step-mm")
     _report(result, depths, as_json, out, title="Identified from the observations")
@@ -298,7 +292,7 @@ def demo(plot, force, as_json):
     model = LumpedModel(needle, example["n_links"], example["scheme"])
     q = example["tip_load_n"]
     obs = example["observation"]
-    out = _check_output(plot, force)
+    out = output_file("--plot", plot, force)
     depths = parse_depths_mm(f"0:{example['predict_to_mm']}:10", nd["length_mm"])
     observation = [(obs["depth_mm"] / 1e3, obs["tip_deflection_mm"] / 1e3)]
     seed_like = identify(model, q, observation)  # k1 free: pattern search + family
@@ -367,6 +361,12 @@ def main(argv: list[str] | None = None) -> int:
         sys.exit(1)
     except ValueError as exc:
         click.echo(f"error: {str(exc).splitlines()[0]}", err=True)
+        sys.exit(2)
+    except OSError as exc:  # a file or folder the user named cannot be read or written
+        reason = exc.strerror or str(exc).splitlines()[0]
+        if isinstance(exc, FileExistsError) and exc.filename and not Path(exc.filename).is_dir():
+            reason = "exists and is not a folder"
+        click.echo(f"error: {exc.filename}: {reason}" if exc.filename else f"error: {reason}", err=True)
         sys.exit(2)
     sys.exit(rv if isinstance(rv, int) else 0)
 

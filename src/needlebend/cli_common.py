@@ -1,4 +1,4 @@
-"""Pieces shared by the command-line modules: number checks and the needle options.
+"""Pieces shared by the command-line modules: number checks, output files and the needle options.
 
 Every check raises :class:`click.UsageError` with one line naming the option and
 its allowed range; the entry point (:func:`needlebend.cli.main`) prints it as
@@ -8,6 +8,7 @@ its allowed range; the entry point (:func:`needlebend.cli.main`) prints it as
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import click
 
@@ -19,7 +20,8 @@ def finite(name: str, value: float | None, positive: bool = False, nonneg: bool 
     if value is None:
         return None
     if not math.isfinite(value):
-        raise click.UsageError(f"{name} must be finite (got {value})")
+        want = " > 0" if positive else " >= 0" if nonneg else ""
+        raise click.UsageError(f"{name} must be a finite number{want} (got {value})")
     if positive and value <= 0:
         raise click.UsageError(f"{name} must be > 0 (got {value:g})")
     if nonneg and value < 0:
@@ -31,9 +33,8 @@ def in_range(name: str, value, lo: float, hi: float, unit: str = "", closed_low:
     """``value`` unchanged, or a usage error unless lo < value <= hi (lo <= value if ``closed_low``)."""
     if value is None:
         return None
-    finite(name, value)
-    if not ((value >= lo if closed_low else value > lo) and value <= hi):
-        unit = f" {unit}" if unit else ""
+    unit = f" {unit}" if unit else ""
+    if not (math.isfinite(value) and (value >= lo if closed_low else value > lo) and value <= hi):
         raise click.UsageError(f"{name} must be in {'[' if closed_low else '('}{lo:g}, {hi:g}]{unit} (got {value:g})")
     return value
 
@@ -82,3 +83,35 @@ def build_needle(gauge, length_mm, r_out_mm, r_in_mm, youngs_gpa, material) -> N
         raise click.UsageError(f"--r-in-mm must be in [0, --r-out-mm={r_out_mm:g}) mm (got {r_in:g})")
     modulus = MATERIAL_MODULI_PA[material] if youngs_gpa is None else youngs_gpa * 1e9
     return Needle(length, modulus, r_out_mm / 1e3, r_in / 1e3)
+
+
+#: Figure formats matplotlib writes for every ``--plot``.
+PLOT_SUFFIXES = (".png", ".svg", ".pdf")
+
+
+def output_file(option: str, path, force: bool, suffixes=PLOT_SUFFIXES, inputs=()) -> Path | None:
+    """A file the command will write, checked before any work is done (None stays None).
+
+    Refused with one line naming ``option``: a wrong suffix, a directory, one of
+    ``inputs`` (never overwritten, even with ``--force``), an existing file
+    without ``force``, or a folder that cannot be created (its parents are
+    created here).
+    """
+    if path is None:
+        return None
+    out = Path(path)
+    if suffixes and out.suffix.lower() not in suffixes:
+        listed = ", ".join(suffixes[:-1]) + " or " + suffixes[-1] if len(suffixes) > 1 else suffixes[0]
+        raise click.UsageError(f"{option} must end in {listed} (got {str(path)!r})")
+    if out.is_dir():
+        raise click.UsageError(f"{option} must be a file, not a directory (got {str(path)!r})")
+    if out.exists() and any(Path(p).exists() and out.resolve() == Path(p).resolve() for p in inputs):
+        raise click.UsageError(f"{option} must not be an input file (got {str(path)!r})")
+    if out.exists() and not force:
+        raise click.UsageError(f"{option} must be a new file, or pass --force to replace it (got existing {str(path)!r})")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        reason = "a part of it is a file" if isinstance(exc, (FileExistsError, NotADirectoryError)) else exc.strerror
+        raise click.UsageError(f"{option} must be in a folder that can be created (got {str(path)!r}: {reason})") from None
+    return out

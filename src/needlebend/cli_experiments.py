@@ -27,6 +27,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from . import dataset as ds_mod
+from .cli_common import output_file
 from .presets import PRESETS
 
 __all__ = ["register", "simulate_cmd", "check_cmd", "evaluate_cmd", "demo_chain_cmd"]
@@ -42,6 +43,10 @@ def _out_folder(path: str, force: bool, flag: str = "--out") -> Path:
         raise click.UsageError(f"{flag} {path!r} exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not force:
         raise click.UsageError(f"{flag} {path!r} exists and is not empty; pass --force to write into it")
+    try:  # before any work: a folder that cannot be made is said at once
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise click.UsageError(f"{flag} {path!r}: cannot create the folder ({exc.strerror})") from None
     return out
 
 
@@ -169,19 +174,6 @@ def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n
                f"< 1 mm from D = {m.get('max_error<1mm', {}).get('depth', math.nan) * 1e3:g} mm")
 
 
-def _plot_path(path: str | None, force: bool) -> Path | None:
-    if path is None:
-        return None
-    out = Path(path)
-    if out.suffix.lower() not in (".png", ".svg", ".pdf"):
-        raise click.UsageError(f"--plot must end in .png, .svg or .pdf (got {path!r})")
-    if out.is_dir():
-        raise click.UsageError(f"--plot {path!r} is a directory")
-    if out.exists() and not force:
-        raise click.UsageError(f"--plot {path!r} exists; pass --force to replace it")
-    return out
-
-
 @click.command("demo-chain")
 @click.option("--plot", type=str, default="needlebend-chain.png", show_default=True, help="Figure to write (.png, .svg, .pdf).")
 @click.option("--force", is_flag=True, help="Replace an existing --plot file; write into a non-empty --dataset folder.")
@@ -208,7 +200,7 @@ def demo_chain_cmd(plot, force, as_json, preset, seed, sampled_depth_mm, keep):
         raise click.UsageError(f"--sampled-depth-mm must be in (0, {final_mm:g}] mm, the final depth (got {sampled_depth_mm:g})")
     if seed < 0:
         raise click.UsageError(f"--seed must be >= 0 (got {seed})")
-    out = _plot_path(plot, force)
+    out = output_file("--plot", plot, force)
     folder = _out_folder(keep, force, "--dataset") if keep is not None else None
     measure = ImageMeasurement.for_preset(p, tip_source="ultrasound")
     with tempfile.TemporaryDirectory(prefix="needlebend-chain-") as tmp:

@@ -34,6 +34,8 @@ from typing import TYPE_CHECKING
 import click
 import numpy as np
 
+from .cli_common import output_file
+
 if TYPE_CHECKING:
     from .image_io import ImageSequence
 
@@ -106,23 +108,6 @@ def _resolve_spacing_m(option: str, given_mm, seq) -> tuple[tuple[float, float],
     if seq.spacing_m is None:
         raise click.UsageError(f"{option} is required: {seq.source} gives no pixel spacing")
     return seq.spacing_m, "file"
-
-
-def _writable_file(option: str, path: Path, force: bool, inputs) -> Path:
-    if path.is_dir():
-        raise click.UsageError(f"{option} {str(path)!r} is a directory")
-    for p in inputs:
-        if path.exists() and Path(p).exists() and path.resolve() == Path(p).resolve():
-            raise click.UsageError(f"{option} {str(path)!r} is an input file; it is never overwritten")
-    if path.exists() and not force:
-        raise click.UsageError(f"{option} {str(path)!r} exists; pass --force to replace it")
-    if path.suffix.lower() != ".png":
-        raise click.UsageError(f"{option} must end in .png (got {str(path)!r})")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise click.UsageError(f"{option} {str(path)!r}: cannot create its folder ({exc.strerror})") from None
-    return path
 
 
 def _rgb(frame: np.ndarray) -> np.ndarray:
@@ -304,7 +289,7 @@ def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, a
     entry = _pair("--entry-px", entry_text)
     _in_range("--inserted-length-mm", inserted_length_mm, 0.0, MAX_LENGTH_MM, "mm")
     if overlay_path is not None:
-        _writable_file("--overlay", overlay_path, force, [image])
+        output_file("--overlay", overlay_path, force, (".png",), [image])
     seq = _read([image])
     if seq.n_frames != 1:
         raise click.UsageError(f"IMAGE {str(image)!r} has {seq.n_frames} frames; segment takes one image")

@@ -33,7 +33,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .cli_common import build_needle, needle_options
+from .cli_common import PLOT_SUFFIXES, build_needle, needle_options, output_file
 from .recordings import (
     AXIAL_COLUMNS,
     FORCE_TORQUE_COLUMNS,
@@ -53,13 +53,13 @@ __all__ = ["register", "virtual_sensor_cmd", "tip_load_cmd"]
 # ---------------------------------------------------------------------- parsing
 def _number(name: str, text, *, unit: str = "", positive: bool = False, nonneg: bool = False) -> float:
     u = f" {unit}" if unit else ""
-    want = "> 0" if positive else ">= 0" if nonneg else "finite"
+    want = f"a finite number > 0{u}" if positive else f"a finite number >= 0{u}" if nonneg else f"a finite number of{u}" if u else "a finite number"
     try:
         x = float(text)
     except (TypeError, ValueError):
-        raise click.UsageError(f"{name} must be a number {want}{u} (got {text!r})") from None
+        raise click.UsageError(f"{name} must be {want} (got {text!r})") from None
     if not math.isfinite(x) or (positive and x <= 0) or (nonneg and x < 0):
-        raise click.UsageError(f"{name} must be a number {want}{u} (got {text!r})")
+        raise click.UsageError(f"{name} must be {want} (got {text!r})")
     return x
 
 
@@ -72,25 +72,6 @@ def _integer(name: str, text, lo: int, hi: int | None = None) -> int:
     if x < lo or (hi is not None and x > hi):
         raise click.UsageError(f"{name} must be an integer {rng} (got {text!r})")
     return x
-
-
-def _output(option: str, path, force: bool, suffixes=None) -> Path | None:
-    if path is None:
-        return None
-    out = Path(path)
-    if suffixes and out.suffix.lower() not in suffixes:
-        raise click.UsageError(f"{option} must end in {', '.join(suffixes)} (got {path!r})")
-    if out.exists() and not force:
-        raise click.UsageError(f"{option} must be a new file, or pass --force to replace it (got existing {path!r})")
-    return out
-
-
-def _protect(option: str, out: Path | None, inputs) -> None:
-    if out is None:
-        return
-    for p in inputs:
-        if out.resolve() == Path(p).resolve():
-            raise click.UsageError(f"{option} must not be an input file (got {str(out)!r})")
 
 
 def _guard(fn):
@@ -145,17 +126,15 @@ def virtual_sensor_cmd(
         raise click.UsageError(f"--model must be one of 1, 2, 3 (got {model!r})")
     m = int(model)
     needle = build_needle(gauge, length_mm, r_out_mm, r_in_mm, youngs_gpa, material)
-    c = _number("--sensor-offset-mm", sensor_offset_mm, unit="mm") / 1e3
+    c = _number("--sensor-offset-mm", sensor_offset_mm, unit="mm", nonneg=True) / 1e3
     s_min = _number("--min-inserted-mm", min_inserted_mm, unit="mm", positive=True) / 1e3
     order = _integer("--smooth-order", smooth_order, 0, 10)
     window = None if smooth_window is None else _integer("--smooth", smooth_window, 1)
     if window is not None and (window % 2 == 0 or window <= order):
         raise click.UsageError(f"--smooth must be an odd integer > --smooth-order {order} (got {smooth_window!r})")
     mapping = _guard(lambda: parse_column_mapping(columns, FORCE_TORQUE_COLUMNS))
-    out = _output("--out", out_path, overwrite)
-    plot = _output("--plot", plot_path, overwrite, (".png", ".svg", ".pdf"))
-    _protect("--out", out, [recording])
-    _protect("--plot", plot, [recording])
+    out = output_file("--out", out_path, overwrite, None, [recording])
+    plot = output_file("--plot", plot_path, overwrite, PLOT_SUFFIXES, [recording])
     if out is not None and plot is not None and out.resolve() == plot.resolve():
         raise click.UsageError(f"--plot must differ from --out (got {plot_path!r} for both)")
 

@@ -546,7 +546,6 @@ class _Rod:
         tol = self.st.tolerance
         path_x = np.asarray(path_x)
         path_y = np.asarray(path_y)
-        x_last, y_last = path_x[-1], path_y[-1]
 
         def state(x):
             """x-dependent quantities: covered fractions, k, b, anchors on the recorded path."""

@@ -74,6 +74,7 @@ __all__ = [
 
 SCHEMES = ("hencky", "paper")
 MAX_DEAD_LOAD = 1e3  # largest dimensionless free-space load |P|·L²/EI accepted
+MAX_TIP_LOAD = 1e3  # largest dimensionless follower tip load |Q|·L²/EI accepted
 K1_RANGE = (-10.0, 10.0)  # tissue exponent k1 accepted (the seed's values lie in 1.2 … 3.2)
 _GRID_SNAP = 1e-9  # depths within this many links of a joint are snapped onto it
 
@@ -204,6 +205,14 @@ class LumpedModel:
         defl = self._tip_path(np.atleast_1d(x), tip_load, k0, k1)[0]
         return defl.reshape(np.shape(depth))
 
+    @property
+    def max_tip_load(self) -> float:
+        """Largest |Q| accepted, N: ``MAX_TIP_LOAD``·EI/L² (beyond it the needle would curl up on itself)."""
+        return MAX_TIP_LOAD * self.needle.flexural_rigidity / self.needle.length**2
+
+    def _check_tip_load(self, tip_load) -> float:
+        return _check_tip_load(tip_load, self.max_tip_load)
+
     def depth_evaluator(self, depth: float, k1: float):
         """A fast scalar function ``(tip_load, k0) -> tip deflection`` at one depth.
 
@@ -220,7 +229,8 @@ class LumpedModel:
             tail.pop()
         reach = full + len(tail)
         return _DepthEvaluator(
-            [1.0] * full + tail, (self._s[:reach] ** k1).tolist(), self.joint_stiffness, self.link_length
+            [1.0] * full + tail, (self._s[:reach] ** k1).tolist(), self.joint_stiffness, self.link_length,
+            self.max_tip_load,
         )
 
     def tip_path(self, depths, tip_load: float, k0: float, k1: float) -> tuple[np.ndarray, np.ndarray]:
@@ -233,7 +243,7 @@ class LumpedModel:
         """Equilibrium shape at insertion depth ``depth`` (m); see :class:`Shape`."""
         x = float(self._depth_in_links(depth))
         c = self._compliance(k0, k1) * _weight(self.scheme, x - np.arange(1, self.n_links + 1))
-        psi = _sweep_angles(c, check_finite("tip_load", tip_load), self.link_length, "follower", 0.0)
+        psi = _sweep_angles(c, self._check_tip_load(tip_load), self.link_length, "follower", 0.0)
         return self._shape_from_angles(psi, x * self.link_length)
 
     # ------------------------------------------------------------------ free space
@@ -308,7 +318,7 @@ class LumpedModel:
 
     def _tip_path(self, x: np.ndarray, tip_load, k0, k1):
         """Lateral and axial tip position at depths x (in links), one sweep."""
-        q = check_finite("tip_load", tip_load)
+        q = self._check_tip_load(tip_load)
         n, ell = self.n_links, self.link_length
         c_full = self._compliance(k0, k1)
         if x.size == 0:
@@ -350,6 +360,16 @@ class LumpedModel:
         return Shape(axial, lateral, float(depth), float(theta_tip))
 
 
+def _check_tip_load(tip_load, limit: float) -> float:
+    """``tip_load`` as a float, or ValueError unless |Q| <= ``limit`` (N)."""
+    q = check_finite("tip_load", tip_load)
+    if abs(q) > limit:
+        raise ValueError(
+            f"tip_load must be in [-{limit:.4g}, {limit:.4g}] N for this needle (|Q|·L²/EI <= {MAX_TIP_LOAD:g}; got {q:g})"
+        )
+    return q
+
+
 @dataclass(frozen=True)
 class _DepthEvaluator:
     """Tip deflection at a fixed depth as a function of (Q, k0): eq. (11)–(12) sweep."""
@@ -358,9 +378,10 @@ class _DepthEvaluator:
     s_pow_k1: list
     stiffness: float
     ell: float
+    max_tip_load: float
 
     def __call__(self, tip_load: float, k0: float) -> float:
-        q = check_finite("tip_load", tip_load)
+        q = _check_tip_load(tip_load, self.max_tip_load)
         k0 = check_nonnegative("k0", k0, "N·m^(1-k1)/rad")
         return self.raw(q, k0)
 

@@ -124,7 +124,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._checks import check_finite, check_positive
+from ._checks import check_nonnegative, check_positive
 
 __all__ = [
     "FLAG_ILL_CONDITIONED",
@@ -391,7 +391,7 @@ def _inserted(inserted_length, L: float) -> np.ndarray:
 def _common(force, moment, inserted_length, model, needle_length, sensor_offset, min_inserted_length):
     m = _model(model)
     L = check_positive("needle_length", needle_length, "m")
-    c = check_finite("sensor_offset", sensor_offset)
+    c = check_nonnegative("sensor_offset", sensor_offset, "m")
     s_min = check_positive("min_inserted_length", min_inserted_length, "m")
     f = _finite_array("force", force)
     mo = _finite_array("moment", moment)
@@ -614,7 +614,7 @@ def base_reaction(load_1, load_2, inserted_length, *, model, needle_length: floa
     """
     m = _model(model)
     L = check_positive("needle_length", needle_length, "m")
-    c = check_finite("sensor_offset", sensor_offset)
+    c = check_nonnegative("sensor_offset", sensor_offset, "m")
     f1 = _finite_array("load_1", load_1)
     f2 = _finite_array("load_2", load_2)
     s = _inserted(inserted_length, L)
