@@ -83,6 +83,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--record", action="store_true", help="Record the session to a temporary folder.")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--nice", type=int, default=None,
+                    help="Nice value of the service's threads only (Linux; below 0 needs root): the peer keeps its own.")
     a = ap.parse_args(argv)
     seconds = a.soak_s if a.soak_s is not None else a.seconds
 
@@ -92,8 +94,13 @@ def main(argv=None) -> int:
     idx, imgs = frames_for(ins.tip_lateral, 30)
     cfg = LiveConfig(LumpedModel(preset.needle, 50), tip_load=preset.tip_load, depth_axis=(0.0, 1.0, 0.0))
     tmp = tempfile.mkdtemp(prefix="needlebend-bench-") if a.record else None
+    nice0 = os.getpriority(os.PRIO_PROCESS, 0)
+    if a.nice is not None:  # Linux: a thread's nice value is its own, inherited by the threads it starts
+        os.setpriority(os.PRIO_PROCESS, 0, a.nice)
     svc = LiveService(cfg, LinkSpec("server", "127.0.0.1", 0), session=None if tmp is None else os.path.join(tmp, "s"))
     svc.start()
+    if a.nice is not None:
+        os.setpriority(os.PRIO_PROCESS, 0, max(nice0, a.nice))
     sock = socket.create_connection(("127.0.0.1", svc.source.port), timeout=5.0)
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     sent_at: dict[float, float] = {}
@@ -162,7 +169,9 @@ def main(argv=None) -> int:
         "frames_sent": n_sent,
         "fps": a.fps,
         "frame_px": [640, 480],
-        "service_latency_ms": {"median": float(np.median(lat)), "p99": float(np.percentile(lat, 99)), "max": float(lat.max())},
+        "service_latency_ms": {"median": float(np.median(lat)), "p99": float(np.percentile(lat, 99)), "max": float(lat.max()),
+                               "first_frame": float(lat[0]), "max_after_first": float(lat[1:].max()) if lat.size > 1 else None,
+                               "frames_over_30ms": int((lat > 30.0).sum())},
         "round_trip_ms": {"median": float(np.median(rt)), "p99": float(np.percentile(rt, 99))} if rt.size else None,
         "frames_processed": svc.stats["frames_processed"],
         "frames_dropped": svc.stats["frames_dropped"],
@@ -181,6 +190,9 @@ def main(argv=None) -> int:
         print(f"{n_sent} frames of 640x480 at {a.fps:g} fps over loopback")
         print(f"service latency (IMAGE received -> prediction published): median {s['median']:.2f} ms, "
               f"p99 {s['p99']:.2f} ms, max {s['max']:.2f} ms (target median <= 10 ms)")
+        after = "n/a" if s["max_after_first"] is None else f"{s['max_after_first']:.1f} ms"
+        print(f"first frame (whole-frame needle search) {s['first_frame']:.1f} ms; max after it {after}; "
+              f"{s['frames_over_30ms']} frames over 30 ms")
         if rt.size:
             print(f"peer round trip (IMAGE sent -> status received): median {result['round_trip_ms']['median']:.2f} ms, "
                   f"p99 {result['round_trip_ms']['p99']:.2f} ms")

@@ -333,8 +333,8 @@ def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, a
         click.echo(json.dumps(out))
         return
     lines = [
-        f"[bold]{image}[/bold]: {cols}x{rows} px, {h * 1e3:g} mm/px ({source}); needle {seg.polarity}, "
-        f"tip by {seg.method}, {seg.inliers} RANSAC inliers",
+        f"[bold]{image}[/bold]: {cols}x{rows} px, {h * 1e3:g} mm/px ({source})",
+        f"needle {seg.polarity}, tip by {seg.method}, {seg.inliers} RANSAC inliers",
     ]
     if overlay_path is not None:
         lines.append(f"overlay: {overlay_path}")
