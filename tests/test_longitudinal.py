@@ -355,3 +355,17 @@ def test_auto_polarity_finds_the_same_tip_as_the_polarity_given():
             assert auto.polarity == polarity
             np.testing.assert_allclose(auto.tip_px, given_.tip_px, atol=1e-9)
             assert tip_error_mm(auto.tip_px, truth.tip_px) <= 0.5
+
+
+def test_snr_says_how_far_the_needle_stands_out():
+    """Reported with every segmentation; at least MIN_SNR, and lower in a noisier image of the same scene."""
+    from needlebend.longitudinal import MIN_SNR
+
+    snrs = []
+    for noise in (0.02, 0.08):
+        sc = scene("dark", 16, noise=noise)
+        img, _ = longitudinal_image(sc, 16)
+        seg = segment(img, H, entry_px=sc.entry_px, inserted_length_m=sc.inserted_length_m, polarity="dark")
+        assert seg.snr >= MIN_SNR
+        snrs.append(seg.snr)
+    assert snrs[1] < snrs[0]

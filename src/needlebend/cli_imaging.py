@@ -326,6 +326,7 @@ def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, a
         "mm_per_px": round(h * 1e3, 6),
         "spacing_from": source,
         "inliers": seg.inliers,
+        "snr": round(seg.snr, 2),
     }
     if seg.intensity_tip_px is not None:
         out["intensity_tip_px"] = [round(float(v), 2) for v in seg.intensity_tip_px]
@@ -334,7 +335,7 @@ def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, a
         return
     lines = [
         f"[bold]{image}[/bold]: {cols}x{rows} px, {h * 1e3:g} mm/px ({source})",
-        f"needle {seg.polarity}, tip by {seg.method}, {seg.inliers} RANSAC inliers",
+        f"needle {seg.polarity}, tip by {seg.method}, {seg.inliers} RANSAC inliers, {seg.snr:.1f} noise levels out",
     ]
     if overlay_path is not None:
         lines.append(f"overlay: {overlay_path}")

@@ -243,6 +243,10 @@ class Segmentation:
     intensity_tip_px : (2,) array or None
         The intensity method's tip (also computed when the arc length was
         used, as a cross-check), None if no intensity end was found.
+    snr : float
+        How far the needle stands out: the mean contrast of its inliers over
+        the image's contrast noise (at least ``MIN_SNR``; the camera images of
+        the benchmark give 15–40, 18 dB ultrasound 3–4).
     """
 
     tip_px: np.ndarray
@@ -257,6 +261,7 @@ class Segmentation:
     length_px: float
     inliers: int
     intensity_tip_px: np.ndarray | None
+    snr: float
 
 
 # ------------------------------------------------------------------ steps
@@ -758,10 +763,10 @@ def segment(
             errors.append(f"no needle found: the best curve stands only {snr:.1f} noise levels out (needs {MIN_SNR:g})")
             continue
         if best is None or curve.score > best[0].score:
-            best = (curve, pol, work)
+            best = (curve, pol, work, snr)
     if best is None:
         raise ValueError(errors[0])
-    curve, polarity, work = best
+    curve, polarity, work, snr = best
     model = curve.model
 
     if entry_uv is not None:
@@ -805,4 +810,5 @@ def segment(
         length_px=float(s[-1]),
         inliers=int(curve.inliers.size),
         intensity_tip_px=itip,
+        snr=float(snr),
     )
