@@ -534,3 +534,27 @@ def test_a_full_disk_is_one_line_not_a_traceback(capsys):
     assert code == 2, (code, out, err)
     assert "Traceback" not in err and len(err.splitlines()) == 1
     assert err.startswith("error: ") and "No space left on device" in err
+
+
+def test_identify_interval_from_the_deflection_sd(capsys):
+    """--deflection-sd-mm adds the interval of the path; JSON and table agree with the library."""
+    args = ["identify", *G18, "--tip-load-n", Q, "--observe", "60:1.5", "--k1", "1.5", "--step-mm", "20",
+            "--deflection-sd-mm", "0.05", "--coverage", "0.9"]
+    obj = run_json(capsys, *args)
+    res = identify(model_of(), Q, [(0.06, 1.5e-3)], k1=1.5)
+    lo, hi = res.tip_path_interval(np.array(obj["depths_mm"]) / 1e3, 0.05e-3, 0.9)
+    np.testing.assert_allclose(obj["interval_low_mm"], lo * 1e3, atol=1e-6)
+    np.testing.assert_allclose(obj["interval_high_mm"], hi * 1e3, atol=1e-6)
+    assert obj["deflection_sd_mm"] == 0.05 and obj["coverage"] == 0.9
+    code, out, err = run(capsys, *args)
+    assert code == 0, err
+    assert "90 % low (mm)" in out and "90 % high (mm)" in out and "SD 0.05 mm" in out
+
+
+@pytest.mark.parametrize(
+    "extra, option",
+    [(["--deflection-sd-mm", "0"], "--deflection-sd-mm"), (["--deflection-sd-mm", "nan"], "--deflection-sd-mm"),
+     (["--deflection-sd-mm", "0.05", "--coverage", "1"], "--coverage")],
+)
+def test_identify_interval_bad_input(capsys, extra, option):
+    assert_usage_error(capsys, ["identify", *G18, "--tip-load-n", Q, "--observe", "60:1.5", *extra], option)

@@ -513,3 +513,98 @@ def test_auto_method_resolution(model):
     # pattern search may also run on several observations
     r = identify(model, Q, several, method="pattern-search")
     assert r.method == "pattern-search" and r.family_k1 is None and not r.ill_conditioned
+
+
+# ---------------------------------------------------------------------- prediction intervals
+INTERVAL_SD = 0.05e-3  # m, about the transverse tracker's p95 error
+
+
+def test_interval_one_observation_k1_given_is_the_paths_from_the_shifted_deflection():
+    """Exact: the interval's ends are the paths identified from the deflection ± z·SD."""
+    model = MODELS["hencky"]
+    defl = float(model.tip_deflection(0.06, Q, 1500.0, 1.5))
+    res = identify(model, Q, [(0.06, defl)], k1=1.5)
+    depths = np.array([0.06, 0.1, 0.14])
+    lo, hi = res.tip_path_interval(depths, INTERVAL_SD, coverage=0.95)
+    z = 1.959963984540054
+    low_fit = identify(model, Q, [(0.06, defl - z * INTERVAL_SD)], k1=1.5).tip_path(depths)
+    high_fit = identify(model, Q, [(0.06, defl + z * INTERVAL_SD)], k1=1.5).tip_path(depths)
+    np.testing.assert_allclose(lo, low_fit, rtol=1e-9)
+    np.testing.assert_allclose(hi, high_fit, rtol=1e-9)
+    assert np.all(lo < res.tip_path(depths)) and np.all(res.tip_path(depths) < hi)
+
+
+def test_interval_one_observation_covers_the_truth_at_its_coverage():
+    """Monte Carlo: noisy observations, intervals built around each estimate, truth inside ~95 % of the time."""
+    model = MODELS["hencky"]
+    truth_obs = float(model.tip_deflection(0.06, Q, 1500.0, 1.5))
+    truth_140 = float(model.tip_deflection(0.14, Q, 1500.0, 1.5))
+    rng = np.random.default_rng(7)
+    n, hits = 1000, 0
+    for _ in range(n):
+        res = identify(model, Q, [(0.06, truth_obs + rng.normal(0.0, INTERVAL_SD))], k1=1.5)
+        lo, hi = res.tip_path_interval(0.14, INTERVAL_SD)
+        hits += bool(lo <= truth_140 <= hi)
+    assert abs(hits / n - 0.95) < 4 * math.sqrt(0.95 * 0.05 / n)
+
+
+def test_interval_several_observations_delta_method_coverage():
+    model = MODELS["hencky"]
+    depths = np.array([0.04, 0.06, 0.08])
+    truth = model.tip_deflection(depths, Q, 1500.0, 1.5)
+    truth_140 = float(model.tip_deflection(0.14, Q, 1500.0, 1.5))
+    rng = np.random.default_rng(8)
+    n, hits = 200, 0
+    for _ in range(n):
+        res = identify(model, Q, list(zip(depths, truth + rng.normal(0.0, INTERVAL_SD, 3))))
+        lo, hi = res.tip_path_interval(0.14, INTERVAL_SD)
+        hits += bool(lo <= truth_140 <= hi)
+    assert 0.88 <= hits / n <= 0.99  # linearised: close to, not exactly, 95 %
+
+
+def test_interval_shrinks_to_the_path_and_widens_with_the_sd():
+    model = MODELS["hencky"]
+    depths = np.array([0.04, 0.06, 0.08])
+    res = identify(model, Q, list(zip(depths, model.tip_deflection(depths, Q, 800.0, 1.8))))
+    d = np.array([0.1, 0.14])
+    path = res.tip_path(d)
+    widths = [np.subtract(*res.tip_path_interval(d, sd)[::-1]) for sd in (1e-9, 1e-5, 1e-4)]
+    np.testing.assert_allclose(widths[1] / widths[0], 1e4, rtol=1e-9)  # linear in the SD (delta method)
+    np.testing.assert_allclose(widths[2] / widths[1], 10.0, rtol=1e-9)
+    assert np.all(widths[0] < 1e-5 * np.abs(path))
+    lo, hi = res.tip_path_interval(d, 1e-5)
+    np.testing.assert_allclose(0.5 * (lo + hi), path, rtol=1e-12)
+
+
+def test_interval_with_k1_free_from_one_observation_contains_the_family_band():
+    model = MODELS["hencky"]
+    res = identify(model, Q, [(0.06, float(model.tip_deflection(0.06, Q, 1500.0, 1.5)))])
+    d = np.array([0.08, 0.14])
+    band_lo, band_hi = res.tip_path_band(d)
+    lo, hi = res.tip_path_interval(d, INTERVAL_SD)
+    assert np.all(lo < band_lo) and np.all(band_hi < hi)
+
+
+def test_interval_beyond_the_reachable_range_uses_the_limits():
+    """An SD so large that deflection - z·SD < 0 and + z·SD > reach: from the axis to the k0 = 0 path."""
+    model = MODELS["hencky"]
+    defl = float(model.tip_deflection(0.06, Q, 1500.0, 1.5))
+    res = identify(model, Q, [(0.06, defl)], k1=1.5)
+    lo, hi = res.tip_path_interval([0.1, 0.14], 0.2)
+    np.testing.assert_array_equal(lo, [0.0, 0.0])
+    np.testing.assert_allclose(hi, model.tip_deflection(np.array([0.1, 0.14]), Q, 0.0, 1.5), rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"deflection_sd": 0.0}, "deflection_sd must be > 0 m"),
+        ({"deflection_sd": math.nan}, "deflection_sd must be a finite number > 0 m"),
+        ({"deflection_sd": 1e-5, "coverage": 1.0}, r"coverage must be in \(0, 1\)"),
+        ({"deflection_sd": 1e-5, "coverage": 0.0}, r"coverage must be in \(0, 1\]"),
+    ],
+)
+def test_interval_bad_input(kwargs, match):
+    res = identify(MODELS["hencky"], Q, [(0.06, 1.5e-3)], k1=1.5)
+    with pytest.raises(ValueError, match=match):
+        res.tip_path_interval(0.14, **kwargs)

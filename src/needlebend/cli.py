@@ -105,6 +105,11 @@ def _emit_json(obj) -> None:
     click.echo(json.dumps(obj))
 
 
+def _json_floats(values, digits=6):
+    """Rounded floats for JSON; infinite values (an undetermined fit) as null."""
+    return [round(float(v), digits) if math.isfinite(v) else None for v in np.atleast_1d(values)]
+
+
 def _round(values, digits=6):
     return [round(float(v), digits) for v in np.atleast_1d(values)]
 
@@ -171,18 +176,26 @@ def predict(tip_load_n, k0, k1, depths_mm, as_json, **needle_opts):
     Console().print(_path_table(f"Predicted tip path (Q = {q:g} N, k0 = {k0:g}, k1 = {k1:g})", depths, defl))
 
 
-def _path_table(title, depths, defl, band=None) -> Table:
+def _path_table(title, depths, defl, band=None, interval=None) -> Table:
     table = Table(title=title)
     table.add_column("depth (mm)", justify="right")
     table.add_column("tip deflection (mm)", justify="right")
     if band is not None:
         table.add_column("band low (mm)", justify="right")
         table.add_column("band high (mm)", justify="right")
+    if interval is not None:
+        pct = f"{100 * interval[3]:g} %"
+        table.add_column(f"{pct} low (mm)", justify="right")
+        table.add_column(f"{pct} high (mm)", justify="right")
     for j, (d, v) in enumerate(zip(depths, defl)):
         row = [f"{d:.1f}", f"{v:.3f}"]
         if band is not None:
             row += [f"{band[0][j]:.3f}", f"{band[1][j]:.3f}"]
+        if interval is not None:
+            row += [f"{interval[0][j]:.3f}", f"{interval[1][j]:.3f}"]
         table.add_row(*row)
+    if interval is not None:
+        table.caption = f"interval: each observed deflection with SD {interval[2]:g} mm"
     return table
 
 
@@ -194,9 +207,13 @@ def _path_table(title, depths, defl, band=None) -> Table:
 @click.option("--method", type=click.Choice(METHODS), default="auto", show_default=True)
 @click.option("--predict-to-mm", type=float, help="Predict the path to this depth, mm [default: 140 or the needle length].")
 @click.option("--step-mm", type=float, default=5.0, show_default=True, help="Depth step of the predicted path.")
+@click.option("--deflection-sd-mm", type=float,
+              help="SD of each observed deflection, mm: adds the interval of the predicted path it implies.")
+@click.option("--coverage", type=float, default=0.95, show_default=True, help="Coverage of that interval, in (0, 1).")
 @click.option("--plot", type=str, help="Write a figure of the path (.png, .svg, .pdf).")
 @click.option("--force", is_flag=True, help="Replace an existing --plot file.")
-def identify_cmd(tip_load_n, observe, k1, method, predict_to_mm, step_mm, plot, force, as_json, **needle_opts):
+def identify_cmd(tip_load_n, observe, k1, method, predict_to_mm, step_mm, deflection_sd_mm, coverage, plot, force, as_json,
+                 **needle_opts):
     """Identify k0, k1 from observed deflections and predict the tip path."""
     model = build_model(**needle_opts)
     q = tip_load_option(model, tip_load_n)
@@ -220,14 +237,21 @@ def identify_cmd(tip_load_n, observe, k1, method, predict_to_mm, step_mm, plot, 
                 f"--observe {d:g}:{v:g}: deflection must be in (0, {reach:.4g}) mm, "
                 f"the range any k0 >= 0 reaches at {d:g} mm"
             )
+    in_range("--deflection-sd-mm", deflection_sd_mm, 0.0, 100.0, "mm")
+    if not (math.isfinite(coverage) and 0 < coverage < 1):
+        raise click.UsageError(f"--coverage must be in (0, 1) (got {coverage:g})")
     out = output_file("--plot", plot, force)
     result = identify(model, q, [(d / 1e3, v / 1e3) for d, v in obs_mm], k1=k1, method=method)
     depths = parse_depths_mm(f"0:{predict_to_mm!r}:{step_mm!r}", length_mm, name="--predict-to-mm/--step-mm")
-    _report(result, depths, as_json, out, title="Identified from the observations")
+    interval = None
+    if deflection_sd_mm is not None:
+        lo, hi = result.tip_path_interval(depths / 1e3, deflection_sd_mm / 1e3, coverage)
+        interval = (lo * 1e3, hi * 1e3, deflection_sd_mm, coverage)
+    _report(result, depths, as_json, out, title="Identified from the observations", interval=interval)
 
 
-def _report(result, depths_mm, as_json, plot_path, title, reference=None):
-    """Print an identification and its predicted path; optionally plot it."""
+def _report(result, depths_mm, as_json, plot_path, title, reference=None, interval=None):
+    """Print an identification and its predicted path (and an interval, mm); optionally plot it."""
     defl = result.tip_path(depths_mm / 1e3) * 1e3
     band = None
     if result.family_k1 is not None:
@@ -253,6 +277,9 @@ def _report(result, depths_mm, as_json, plot_path, title, reference=None):
         if band is not None:
             obj["band_low_mm"], obj["band_high_mm"] = _round(band[0]), _round(band[1])
             obj["family_k1"], obj["family_k0"] = result.family_k1.tolist(), result.family_k0.tolist()
+        if interval is not None:
+            obj["interval_low_mm"], obj["interval_high_mm"] = _json_floats(interval[0]), _json_floats(interval[1])
+            obj["deflection_sd_mm"], obj["coverage"] = interval[2], interval[3]
         if plot_path is not None:
             obj["plot"] = str(plot_path)
         _emit_json(obj)
@@ -275,7 +302,7 @@ def _report(result, depths_mm, as_json, plot_path, title, reference=None):
             else f"[yellow]ill-conditioned fit (condition number {result.condition_number:.3g})[/yellow]",
         )
     console.print(summary)
-    console.print(_path_table("Predicted tip path", depths_mm, defl, band))
+    console.print(_path_table("Predicted tip path", depths_mm, defl, band, interval))
     if plot_path is not None:
         console.print(f"figure written to {plot_path}")
 

@@ -51,9 +51,9 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize
+from scipy import optimize, stats
 
-from ._checks import check_finite, check_in_range
+from ._checks import check_finite, check_in_range, check_positive
 from .lumped import K1_RANGE, LumpedModel, Shape
 
 __all__ = [
@@ -106,6 +106,8 @@ class Identification:
     family_k1, family_k0 : ndarray or None
         For one observation with k1 free: the curve of (k0, k1) pairs that
         reproduce the observation exactly.
+    k1_given : bool
+        True when k1 was given (only k0 was fitted).
     """
 
     model: LumpedModel
@@ -123,6 +125,7 @@ class Identification:
     condition_number: float = math.nan
     family_k1: np.ndarray | None = None
     family_k0: np.ndarray | None = None
+    k1_given: bool = False
 
     @property
     def residual_rms(self) -> float:
@@ -149,6 +152,91 @@ class Identification:
             [self.model.tip_deflection(depths, self.tip_load, k0, k1) for k0, k1 in zip(self.family_k0, self.family_k1)]
         )
         return paths.min(axis=0), paths.max(axis=0)
+
+    def tip_path_interval(self, depths, deflection_sd: float, coverage: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+        """Interval of the predicted tip deflection (m) when each observed deflection has error SD ``deflection_sd``.
+
+        The observation errors are taken as independent and normal with SD
+        ``deflection_sd`` (m, > 0); ``coverage`` in (0, 1) is the probability
+        the interval holds the model's path at each depth.
+
+        - One observation, k1 given: exact. The fitted k0 is monotone in the
+          observed deflection and the path monotone in k0, so the interval is
+          the paths identified from the deflection ± z·SD (z the normal
+          quantile); beyond the reachable range the limits k0 = 0 and
+          k0 → ∞ (no deflection) are used.
+        - One observation, k1 free: the same for every member of the
+          parameter family, and the envelope: what the data leave open
+          (:meth:`tip_path_band`) widened by the measurement error.
+        - Several observations: the linearised (delta-method) interval,
+          path ± z·σ(d) with σ² = g(d)ᵀ C g(d), C = SD²·(JᵀJ)⁻¹, J and g
+          the derivatives of the observed and predicted deflections in
+          (log k0[, k1]). Infinite where the fit cannot determine the
+          parameters.
+
+        Returns
+        -------
+        low, high : ndarray
+            m, at ``depths``.
+        """
+        if self.method.startswith("fixed-plane"):
+            raise ValueError("tip_path_interval needs tip observations (this fit is from shaft offsets at a fixed plane)")
+        sd = check_positive("deflection_sd", deflection_sd, "m")
+        p = check_in_range("coverage", coverage, 0.0, 1.0)
+        if p >= 1.0:
+            raise ValueError(f"coverage must be in (0, 1) (got {coverage!r})")
+        z = float(stats.norm.ppf(0.5 * (1.0 + p)))
+        d = np.atleast_1d(np.asarray(depths, dtype=float))
+        if len(self.observations) == 1:
+            k1s = [self.k1] if self.family_k1 is None else list(self.family_k1) + [self.k1]
+            depth, defl = self.observations[0]
+            paths = [self._path_from(d, depth, defl + dz * z * sd, k1) for k1 in k1s for dz in (-1.0, 1.0)]
+            if self.family_k1 is not None:
+                paths.append(self.tip_path(d))
+            paths = np.array(paths)
+            return paths.min(axis=0).reshape(np.shape(depths)), paths.max(axis=0).reshape(np.shape(depths))
+        centre = self.tip_path(d)
+        half = z * sd * self._linear_sd_factor(d)
+        return (centre - half).reshape(np.shape(depths)), (centre + half).reshape(np.shape(depths))
+
+    def _path_from(self, d, depth, defl, k1) -> np.ndarray:
+        """Path (m) identified from one (depth, deflection) for ``k1``; the reachable limits beyond its range."""
+        q = self.tip_load
+        along = defl * math.copysign(1.0, q)
+        if along <= 0.0:  # no deflection: k0 -> infinity, the needle stays on its axis
+            return np.zeros_like(d)
+        if along >= abs(reachable_deflection(self.model, q, depth)):
+            return self.model.tip_deflection(d, q, 0.0, k1)
+        return self.model.tip_deflection(d, q, _root_k0(self.model, q, depth, defl, k1)[0], k1)
+
+    def _linear_sd_factor(self, d) -> np.ndarray:
+        """sqrt(g(d)ᵀ (JᵀJ)⁻¹ g(d)): the path's SD per unit observation SD (delta method)."""
+        fitted = [math.log(max(self.k0, 1e-300))] + ([] if self.k1_given else [self.k1])
+
+        def predict(x, depths):
+            k1 = self.k1 if self.k1_given else x[1]
+            return self.model.tip_deflection(depths, self.tip_load, math.exp(x[0]), k1)
+
+        def jacobian(depths):
+            cols = []
+            for i in range(len(fitted)):
+                step = 1e-6 * max(1.0, abs(fitted[i]))
+                up, down = list(fitted), list(fitted)
+                up[i] += step
+                down[i] -= step
+                cols.append((predict(up, depths) - predict(down, depths)) / (2.0 * step))
+            return np.column_stack(cols)
+
+        jac = jacobian(self.observations[:, 0])
+        grad = jacobian(d)
+        try:
+            cov = np.linalg.inv(jac.T @ jac)
+        except np.linalg.LinAlgError:
+            return np.full(d.shape, np.inf)
+        var = np.einsum("ij,jk,ik->i", grad, cov, grad)
+        if self.ill_conditioned or not np.all(np.isfinite(var)):
+            return np.full(d.shape, np.inf)
+        return np.sqrt(np.maximum(var, 0.0))
 
 
 @dataclass(frozen=True)
@@ -388,7 +476,7 @@ def _identify_root(model, q, obs, k1, started) -> Identification:
     k0, evals, iters = _root_k0(model, q, depth, defl, k1)
     res = np.array([model.depth_evaluator(depth, k1).raw(q, k0) - defl])
     return Identification(
-        model, q, k0, k1, obs, res, "root", iters, evals, time.perf_counter() - started, True
+        model, q, k0, k1, obs, res, "root", iters, evals, time.perf_counter() - started, True, k1_given=True
     )
 
 
@@ -428,7 +516,7 @@ def _identify_pattern_search(model, q, obs, k1, k1_bounds, started) -> Identific
         model, q, k0_hat, k1_hat, obs, res, "pattern-search", ps.iterations, ps.evaluations,
         time.perf_counter() - started, ps.converged,
         ill_conditioned=(k1 is None and len(np.unique(obs[:, 0])) < 2),
-        family_k1=family_k1, family_k0=family_k0,
+        family_k1=family_k1, family_k0=family_k0, k1_given=k1 is not None,
     )
 
 
@@ -458,6 +546,7 @@ def _identify_least_squares(model, q, obs, k1, k1_bounds, started) -> Identifica
     return Identification(
         model, q, k0_hat, k1_hat, obs, _residuals(model, q, obs, k0_hat, k1_hat), "least-squares", int(sol.nfev), evals,
         time.perf_counter() - started, bool(sol.success), ill_conditioned=ill, condition_number=cond,
+        k1_given=k1 is not None,
     )
 
 
@@ -613,4 +702,5 @@ def identify_fixed_plane(
     return Identification(
         model, q, k0_hat, k1_hat, obs, res, "fixed-plane-least-squares", int(sol.nfev), evals,
         time.perf_counter() - started, bool(sol.success), ill_conditioned=ill, condition_number=cond,
+        k1_given=k1 is not None,
     )
