@@ -551,6 +551,14 @@ def test_identify_interval_from_the_deflection_sd(capsys):
     assert "90 % low (mm)" in out and "90 % high (mm)" in out and "SD 0.05 mm" in out
 
 
+def test_identify_interval_is_drawn(capsys, tmp_path):
+    target = tmp_path / "interval.png"
+    code, _, err = run(capsys, "identify", *G18, "--tip-load-n", Q, "--observe", "40:0.7", "--observe", "60:1.5",
+                       "--observe", "80:2.6", "--deflection-sd-mm", "0.05", "--plot", target)
+    assert code == 0, err
+    assert target.read_bytes().startswith(PNG_MAGIC)
+
+
 @pytest.mark.parametrize(
     "extra, option",
     [(["--deflection-sd-mm", "0"], "--deflection-sd-mm"), (["--deflection-sd-mm", "nan"], "--deflection-sd-mm"),

@@ -260,7 +260,9 @@ def _report(result, depths_mm, as_json, plot_path, title, reference=None, interv
     if plot_path is not None:
         from .plotting import plot_identification
 
-        plot_identification(result, plot_path, depths_mm, reference=reference)
+        sd = None if interval is None else interval[2] / 1e3
+        plot_identification(result, plot_path, depths_mm, reference=reference, deflection_sd=sd,
+                            coverage=0.95 if interval is None else interval[3])
     if as_json:
         obj = {
             "depths_mm": _round(depths_mm),

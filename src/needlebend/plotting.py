@@ -19,6 +19,8 @@ def plot_identification(
     depths_mm,
     reference: tuple[np.ndarray, np.ndarray] | None = None,
     with_k1: Identification | None = None,
+    deflection_sd: float | None = None,
+    coverage: float = 0.95,
 ) -> Path:
     """Predicted tip path against depth with the observations (and the band).
 
@@ -34,6 +36,11 @@ def plot_identification(
         A reference (measured or true) path to draw for comparison.
     with_k1 : Identification, optional
         A second identification (e.g. with k1 known) to draw beside it.
+    deflection_sd : float, optional
+        SD of the observed deflections, m: draws the ``coverage`` interval of
+        the path it implies (:meth:`Identification.tip_path_interval`).
+    coverage : float
+        In (0, 1).
     """
     depths_mm = np.asarray(depths_mm, dtype=float)
     fine = np.linspace(0.0, depths_mm.max(), 281)
@@ -42,6 +49,10 @@ def plot_identification(
         lo, hi = result.tip_path_band(fine / 1e3)
         ax.fill_between(fine, lo * 1e3, hi * 1e3, color="tab:blue", alpha=0.15,
                         label=f"all (k0, k1) that fit, k1 ∈ [{result.family_k1[0]:g}, {result.family_k1[-1]:g}]")
+    if deflection_sd is not None:
+        lo, hi = result.tip_path_interval(fine / 1e3, deflection_sd, coverage)
+        ax.fill_between(fine, lo * 1e3, hi * 1e3, color="tab:green", alpha=0.2,
+                        label=f"{100 * coverage:g} % interval, deflection SD {deflection_sd * 1e3:g} mm")
     ax.plot(fine, result.tip_path(fine / 1e3) * 1e3, color="tab:blue",
             label=f"{result.method}: k0 = {result.k0:.4g}, k1 = {result.k1:.3g}")
     if with_k1 is not None:
