@@ -288,6 +288,34 @@ def test_polydata_and_status_on_a_separate_publish_server(truth):
     assert point is not None and np.asarray(point.positions).size == 3
 
 
+def test_status_carries_the_interval_of_the_final_tip(truth):
+    """With a deflection SD, every status after a fit carries the 95 % interval at the final depth."""
+    sd = 0.05e-3
+    svc = LiveService(config(deflection_sd=sd), LinkSpec("server", "127.0.0.1", 0)).start()
+    frames = Frames(seed=9)
+    try:
+        peer = RawPeer(svc.source.port)
+        for j in range(0, 81, 2):
+            d = truth.depth[j]
+            peer.send(depth_msg(d, j).pack() + image_msg(frames(truth.tip_lateral[j]), d, j).pack())
+            st = peer.receive("NeedlebendStatus")
+            assert st is not None
+        # the refit runs after a frame's publication: one more frame at the same depth shows the latest fit
+        d = truth.depth[80]
+        peer.send(depth_msg(d, 81).pack() + image_msg(frames(truth.tip_lateral[80]), d, 81).pack())
+        st = peer.receive("NeedlebendStatus")
+        peer.close()
+    finally:
+        svc.stop()
+    last = status_dict(st.string)
+    low, tip, high = (float(last[k]) for k in ("final_low_mm", "final_tip_mm", "final_high_mm"))
+    assert float(last["final_depth_mm"]) == 140.0 and low < tip < high
+    lo, hi = svc.identification.tip_path_interval(0.140, sd)
+    assert low == pytest.approx(float(lo) * 1e3, abs=1e-4) and high == pytest.approx(float(hi) * 1e3, abs=1e-4)
+    with pytest.raises(ValueError, match=r"deflection_sd must be in \(0, 0.01\] m"):
+        config(deflection_sd=0.0)
+
+
 # ---------------------------------------------------------------------- disconnects
 def test_client_reconnects_with_backoff_after_peer_leaves(truth):
     srv, port = pyigtl_server()
@@ -543,6 +571,7 @@ def test_bad_header_and_names_are_one_line_errors():
         (["serve", "--gauge", "18", "--tip-load-n", "1", "--probe", "fixed", "--probe-depth-mm", "900",
           "--axis-px", "1,2"], "--probe-depth-mm"),
         (["replay", "/nonexistent-session", "--to", "127.0.0.1:1"], "not a needlebend session"),
+        (["serve", "--gauge", "18", "--tip-load-n", "1", "--deflection-sd-mm", "0"], "--deflection-sd-mm"),
     ],
 )
 def test_cli_usage_errors_exit_2(args, needle):

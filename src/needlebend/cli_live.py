@@ -86,10 +86,12 @@ def register(group: click.Group) -> None:
     @click.option("--no-record", is_flag=True, help="Record nothing.")
     @click.option("--no-images", is_flag=True, help="Record the messages but not the frames.")
     @click.option("--duration-s", type=float, default=None, help="Stop after this many seconds [default: until Ctrl-C].")
+    @click.option("--deflection-sd-mm", type=float, default=None,
+                  help="SD of a tracked deflection, mm: the status then carries the 95 % interval of the final tip.")
     def serve(gauge, length_mm, r_out_mm, r_in_mm, youngs_gpa, material, n_links, tip_load_n, k1, final_depth_mm,
               connect, listen, publish_listen, depth_axis, depth_origin_mm, axis_px, bend_axis, bend_sign, probe,
               probe_depth_mm, session,
-              no_record, no_images, duration_s, **names):
+              no_record, no_images, duration_s, deflection_sd_mm, **names):
         """Live guidance: track, identify and publish the predicted tip over OpenIGTLink."""
         from .live import DeviceNames, LinkSpec, LiveConfig, LiveService
 
@@ -102,6 +104,7 @@ def register(group: click.Group) -> None:
         in_range("--k1", k1, *K1_RANGE, "", closed_low=True)
         in_range("--final-depth-mm", final_depth_mm, 0.0, length_mm, "mm")
         finite("--duration-s", duration_s, positive=True)
+        in_range("--deflection-sd-mm", deflection_sd_mm, 0.0, 10.0, "mm")
         if probe == "fixed":
             if probe_depth_mm is None:
                 raise click.UsageError("--probe-depth-mm is required with --probe fixed")
@@ -132,6 +135,7 @@ def register(group: click.Group) -> None:
                 bend_axis=bend_axis, bend_sign=int(bend_sign), depth_axis=_triple("--depth-axis", depth_axis, 3),
                 depth_origin_mm=_triple("--depth-origin-mm", depth_origin_mm, 3), probe=probe,
                 probe_depth=probe_depth_mm * 1e-3 if probe == "fixed" else None,
+                deflection_sd=None if deflection_sd_mm is None else deflection_sd_mm * 1e-3,
             )
         except ValueError as exc:
             raise click.UsageError(str(exc).splitlines()[0]) from None

@@ -784,6 +784,11 @@ class LiveConfig:
     probe_depth : float or None
         Depth of a fixed probe's plane below the tissue surface, m (required
         with ``probe="fixed"``; ``axis_px`` is then required too).
+    deflection_sd : float or None
+        SD of a tracked deflection, m: the status then carries the 95 %
+        interval of the tip at ``final_depth`` that it implies
+        (:meth:`~needlebend.Identification.tip_path_interval`; fits from
+        tip observations only, not the fixed probe's shaft offsets).
     """
 
     model: LumpedModel
@@ -812,6 +817,7 @@ class LiveConfig:
     tracker: TrackerSettings = TrackerSettings()
     probe: str = "follow"
     probe_depth: float | None = None
+    deflection_sd: float | None = None
 
     def __post_init__(self):
         if not math.isfinite(self.tip_load) or self.tip_load == 0:
@@ -843,6 +849,9 @@ class LiveConfig:
                                  "the needle is already bent when it reaches the plane")
         elif self.probe_depth is not None:
             raise ValueError(f"probe_depth is only for a fixed probe (got {self.probe_depth!r} with probe='follow')")
+        sd = self.deflection_sd
+        if sd is not None and not (isinstance(sd, (int, float)) and 0 < sd <= 0.01):
+            raise ValueError(f"deflection_sd must be in (0, 0.01] m (got {sd!r})")
 
 
 @dataclass
@@ -855,6 +864,7 @@ class _Estimate:
     tip_deflection: float = math.nan
     path_ras_mm: np.ndarray | None = None
     depth: float = math.nan
+    final_interval: tuple | None = None  # (low, high) tip deflection at final_depth, m
 
 
 def _parse_depth_text(text: str) -> float:
@@ -1218,6 +1228,7 @@ class LiveService:
             est.fit = identify(cfg.model, q, obs, k1=cfg.k1 if cfg.k1 is not None or len(obs) > 1 else None)
             est.fit_depth = depth
             self.stats["refits"] += 1
+            self._update_interval()
         except ValueError as exc:
             self.stats["refit_failures"] += 1
             log.warning("identification failed: %s", exc)
@@ -1256,9 +1267,19 @@ class LiveService:
                 est.fit = identify_fixed_plane(cfg.model, q, plane, obs, k1=cfg.k1, start=start)
             est.fit_depth = depth
             self.stats["refits"] += 1
+            self._update_interval()
         except ValueError as exc:
             self.stats["refit_failures"] += 1
             log.warning("identification failed: %s", exc)
+
+    def _update_interval(self) -> None:
+        """The 95 % interval of the final tip from the current fit, when a deflection SD is configured."""
+        cfg, est = self.config, self._est
+        est.final_interval = None
+        if cfg.deflection_sd is None or est.fit.method.startswith("fixed-plane"):
+            return
+        lo, hi = est.fit.tip_path_interval(cfg.final_depth, cfg.deflection_sd)
+        est.final_interval = (float(lo), float(hi))
 
     # ------------------------------------------------------------ publishing
     def _publish(self, held: bool, reason: str, conf: float, ts: float, waiting: bool = False) -> None:
@@ -1288,6 +1309,12 @@ class LiveService:
             "basis": "model" if fit is not None else ("measured" if est.tip_ras_mm is not None else "none"),
             "dropped": self.stats["frames_dropped"],
         }
+        if est.final_interval is not None:
+            status["final_depth_mm"] = round(cfg.final_depth * 1e3, 3)
+            status["final_tip_mm"] = round(float(fit.tip_path(cfg.final_depth)) * 1e3, 4)
+            status["final_low_mm"], status["final_high_mm"] = (
+                round(v * 1e3, 4) if math.isfinite(v) else "nan" for v in est.final_interval
+            )
         if cfg.probe == "fixed":
             status["probe_depth_mm"] = round(cfg.probe_depth * 1e3, 3)
             status["waiting"] = int(waiting)
