@@ -272,3 +272,15 @@ def test_sequence_checks():
         transverse_sequence(scene, np.zeros((3, 3)))
     with pytest.raises(ValueError, match=r"visible must be in \[0, 1\]"):
         transverse_sequence(scene, np.zeros((2, 2)), visible=[1.0, 2.0])
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+@pytest.mark.parametrize("by", [-60, -37, -5, -1, 0, 1, 5, 36, 60])
+def test_integer_shift_equals_scipy_nearest(axis, by):
+    from scipy import ndimage as ndi
+
+    from needlebend.transverse import _shifted
+
+    a = np.random.default_rng(abs(by) + 100 * axis).random((37, 53)).astype(np.float32)
+    shift = (by, 0) if axis == 0 else (0, by)
+    np.testing.assert_array_equal(_shifted(a, by, axis), ndi.shift(a, shift, order=0, mode="nearest"))

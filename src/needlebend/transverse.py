@@ -341,6 +341,28 @@ def _candidates(frame, window, r_px, settings: TrackerSettings, box, max_candida
 TAIL_WEIGHT = 2.0
 
 
+def _shifted(a: np.ndarray, by: int, axis: int) -> np.ndarray:
+    """``a`` moved ``by`` whole pixels along ``axis``, the edge value repeated into the gap.
+
+    The same as ``scipy.ndimage.shift(a, ..., order=0, mode="nearest")`` for an integer
+    shift, by slicing (a quarter of the time).
+    """
+    out = np.empty_like(a)
+    n = a.shape[axis]
+    by = max(-n, min(n, by))
+    src, dst = [slice(None)] * a.ndim, [slice(None)] * a.ndim
+    edge, gap = [slice(None)] * a.ndim, [slice(None)] * a.ndim
+    if by >= 0:
+        dst[axis], src[axis] = slice(by, None), slice(0, n - by)
+        gap[axis], edge[axis] = slice(0, by), slice(0, 1)
+    else:
+        dst[axis], src[axis] = slice(0, n + by), slice(-by, None)
+        gap[axis], edge[axis] = slice(n + by, None), slice(n - 1, n)
+    out[tuple(dst)] = a[tuple(src)]
+    out[tuple(gap)] = a[tuple(edge)]
+    return out
+
+
 def find_needle(frame: np.ndarray, needle_radius_m: float, pixel_spacing_m) -> tuple[float, float]:
     """The most needle-like bright compact spot of a frame: its top echo (x, y) in px.
 
@@ -378,10 +400,10 @@ def find_needle(frame: np.ndarray, needle_radius_m: float, pixel_spacing_m) -> t
     dy_above = int(round(2 * r[1]))
     dx_side = int(round(2.25 * r[0]))
     dy_tail = int(round(1.75 * r[1]))
-    above = ndi.shift(vert, (dy_above, 0), order=0, mode="nearest")
-    left = ndi.shift(lat, (0, dx_side), order=0, mode="nearest")
-    right = ndi.shift(lat, (0, -dx_side), order=0, mode="nearest")
-    below = ndi.shift(tail, (-dy_tail, 0), order=0, mode="nearest")
+    above = _shifted(vert, dy_above, 0)
+    left = _shifted(lat, dx_side, 1)
+    right = _shifted(lat, -dx_side, 1)
+    below = _shifted(tail, -dy_tail, 0)
     score = echo - np.maximum(np.maximum(above, left), right) + TAIL_WEIGHT * (below - float(np.median(st)))
     margin_r, margin_c = int(math.ceil(3 * r[1])), int(math.ceil(3 * r[0]))
     score[:margin_r, :] = -np.inf
