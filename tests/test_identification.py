@@ -595,6 +595,13 @@ def test_interval_beyond_the_reachable_range_uses_the_limits():
     np.testing.assert_allclose(hi, model.tip_deflection(np.array([0.1, 0.14]), Q, 0.0, 1.5), rtol=1e-12)
 
 
+def test_interval_is_infinite_when_the_fit_cannot_determine_the_parameters():
+    """One observation, k1 fitted by least squares (no family): nothing bounds the path."""
+    res = identify(MODELS["hencky"], Q, [(0.06, 1.5e-3)], method="least-squares")
+    lo, hi = res.tip_path_interval([0.1, 0.14], INTERVAL_SD)
+    assert np.all(np.isneginf(lo)) and np.all(np.isposinf(hi))
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [

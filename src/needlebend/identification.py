@@ -188,6 +188,9 @@ class Identification:
         z = float(stats.norm.ppf(0.5 * (1.0 + p)))
         d = np.atleast_1d(np.asarray(depths, dtype=float))
         if len(self.observations) == 1:
+            if not self.k1_given and self.family_k1 is None:  # k1 fitted to one number, no family: undetermined
+                inf = np.full(np.shape(depths), np.inf)
+                return -inf, inf
             k1s = [self.k1] if self.family_k1 is None else list(self.family_k1) + [self.k1]
             depth, defl = self.observations[0]
             paths = [self._path_from(d, depth, defl + dz * z * sd, k1) for k1 in k1s for dz in (-1.0, 1.0)]
