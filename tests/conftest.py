@@ -34,3 +34,18 @@ def seed_needle() -> Needle:
 @pytest.fixture
 def seed_ei() -> float:
     return SEED_EI
+
+
+@pytest.fixture(scope="module")
+def app():
+    """The experiment commands (simulate, check, evaluate, demo-chain) on a fresh click group."""
+    import click
+
+    from needlebend import cli_experiments
+
+    @click.group()
+    def group():
+        pass
+
+    cli_experiments.register(group)
+    return group

@@ -12,16 +12,6 @@ from needlebend import cli_experiments
 
 
 @pytest.fixture(scope="module")
-def app():
-    @click.group()
-    def group():
-        pass
-
-    cli_experiments.register(group)
-    return group
-
-
-@pytest.fixture(scope="module")
 def simulated(app, tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "ds"
     res = CliRunner().invoke(app, ["simulate", "--preset", "plastisol", "--insertions", "3", "--out", str(out), "--seed", "4"])

@@ -10,12 +10,11 @@ from __future__ import annotations
 import json
 import math
 
-import click
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from needlebend import cli_experiments, dataset
+from needlebend import dataset
 from needlebend.evaluation import EvaluationSettings, evaluate, image_chain
 from needlebend.experiments import CameraView, ImageMeasurement, _arc_curvature, frame_reference, simulate_experiment
 from needlebend.image_io import read_sequence
@@ -189,16 +188,6 @@ def test_image_chain_refusals(us_ds):
 
 
 # ---------------------------------------------------------------------- commands
-@pytest.fixture(scope="module")
-def app():
-    @click.group()
-    def group():
-        pass
-
-    cli_experiments.register(group)
-    return group
-
-
 def test_simulate_images_command(app, tmp_path):
     out = tmp_path / "ds"
     res = CliRunner().invoke(app, ["simulate", "--preset", "two-layer", "--insertions", "1", "--out", str(out), "--images",
