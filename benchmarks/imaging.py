@@ -3,14 +3,14 @@
 Accuracy on the synthetic generators (known truth) across noise levels, and
 speed, each with a naive baseline in the same run:
 
-* transverse -- :func:`needlebend.transverse.track` against
-  :func:`~needlebend.transverse.track_seed` (the seed's ROI + stretch +
+* transverse -- :func:`needlebend.imaging.transverse.track` against
+  :func:`~needlebend.imaging.transverse.track_seed` (the seed's ROI + stretch +
   threshold + centroid). 640 x 480 frames at 0.1 mm with a bright boundary, a
   calcification as bright as the needle and dropout frames; the noise level
   is the needle-to-speckle contrast (20 dB is the "realistic" level).
   A present frame counts as *lost* when the needle is not found or the error
   exceeds 1 mm; the seed never says "missing", so only the error counts for it.
-* longitudinal -- :func:`needlebend.longitudinal.segment` against the seeds'
+* longitudinal -- :func:`needlebend.imaging.longitudinal.segment` against the seeds'
   single RANSAC on the same candidate points (no distractor rules), both
   taking the tip by arc length from the given entry. 640 x 480 images at
   0.2 mm with container walls / a bright boundary and short echoes; the noise
@@ -31,8 +31,8 @@ from scipy.signal import wiener
 from skimage.filters import sobel
 from skimage.measure import ransac
 
-from needlebend.longitudinal import QuadraticModel, SegmentSettings, arc_length_tip, candidate_points, enhance, segment
-from needlebend.synthetic_images import (
+from needlebend.imaging.longitudinal import QuadraticModel, SegmentSettings, arc_length_tip, candidate_points, enhance, segment
+from needlebend.imaging.synthetic import (
     Boundary,
     Calcification,
     Line,
@@ -41,7 +41,7 @@ from needlebend.synthetic_images import (
     longitudinal_image,
     transverse_sequence,
 )
-from needlebend.transverse import track, track_seed
+from needlebend.imaging.transverse import track, track_seed
 
 from _bench import machine, median_time  # noqa: E402 (benchmarks/ is on sys.path)
 

@@ -19,7 +19,7 @@ import numpy as np
 from scipy import optimize
 
 import needlebend as nb
-from needlebend.lumped import shape_from_joint_angles, solve_equilibrium_generic
+from needlebend.model.lumped import shape_from_joint_angles, solve_equilibrium_generic
 
 from _bench import machine, median_time  # noqa: E402 (benchmarks/ is on sys.path)
 

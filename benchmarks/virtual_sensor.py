@@ -1,7 +1,7 @@
 """Benchmark: the virtual sensor on a 10-minute 1 kHz recording (600 000 samples).
 
 Prints, for each load model and deflection variant, the median wall time of
-:func:`needlebend.virtual_sensor.estimate_tip_deflection` next to a naive
+:func:`needlebend.sensing.virtual_sensor.estimate_tip_deflection` next to a naive
 per-sample Python loop over the same samples (seed 002 eqs. 1–14 written
 out with :mod:`math`), measured in the same run, and checks that both agree.
 
@@ -14,8 +14,8 @@ import argparse
 
 import numpy as np
 
-from needlebend.synthetic_recordings import SEED_NEEDLE
-from needlebend.virtual_sensor import LOAD_SHAPES, MODELS, estimate_tip_deflection
+from needlebend.sensing.synthetic import SEED_NEEDLE
+from needlebend.sensing.virtual_sensor import LOAD_SHAPES, MODELS, estimate_tip_deflection
 
 from _bench import median_time  # noqa: E402 (benchmarks/ is on sys.path)
 

@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import needlebend as nb
-from needlebend import elastica
+from needlebend.model import elastica
 from needlebend.plotting import plot_identification
 
 IMG = Path(__file__).parent / "img"

@@ -2,7 +2,7 @@
 
 Run: ``.venv/bin/python docs/make_imaging_figures.py`` (writes
 docs/img/imaging_transverse.png and docs/img/imaging_longitudinal.png).
-Every image is synthetic with a known truth (:mod:`needlebend.synthetic_images`).
+Every image is synthetic with a known truth (:mod:`needlebend.imaging.synthetic`).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import matplotlib.patches as patches
 import matplotlib.pyplot as plt
 import numpy as np
 
-from needlebend.longitudinal import segment
-from needlebend.synthetic_images import (
+from needlebend.imaging.longitudinal import segment
+from needlebend.imaging.synthetic import (
     Boundary,
     Calcification,
     Line,
@@ -26,7 +26,7 @@ from needlebend.synthetic_images import (
     longitudinal_image,
     transverse_sequence,
 )
-from needlebend.transverse import track, track_seed
+from needlebend.imaging.transverse import track, track_seed
 
 IMG = Path(__file__).parent / "img"
 H, R = 0.1e-3, 0.635e-3

@@ -23,14 +23,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import FancyArrowPatch, Rectangle  # noqa: E402
 
-from needlebend.metrics import table_one  # noqa: E402
-from needlebend.recordings import remove_tare, smooth, write_csv  # noqa: E402
-from needlebend.synthetic_recordings import (  # noqa: E402
+from needlebend.experiments.metrics import table_one  # noqa: E402
+from needlebend.sensing.recordings import remove_tare, smooth, write_csv  # noqa: E402
+from needlebend.sensing.synthetic import (  # noqa: E402
     SEED_NEEDLE,
     synthetic_axial_recording,
     synthetic_recording,
 )
-from needlebend.virtual_sensor import LOAD_SHAPES, MODELS, estimate_tip_deflection  # noqa: E402
+from needlebend.sensing.virtual_sensor import LOAD_SHAPES, MODELS, estimate_tip_deflection  # noqa: E402
 
 DOCS = Path(__file__).resolve().parent
 IMG = DOCS / "img"

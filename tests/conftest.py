@@ -41,7 +41,7 @@ def app():
     """The experiment commands (simulate, check, evaluate, demo-chain) on a fresh click group."""
     import click
 
-    from needlebend import cli_experiments
+    from needlebend.cli import experiments as cli_experiments
 
     @click.group()
     def group():

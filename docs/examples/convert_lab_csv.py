@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from needlebend import dataset
+from needlebend.experiments import dataset
 
 #: lab header → (dataset column, factor from the lab's unit to the dataset's)
 COLUMN_MAP = {

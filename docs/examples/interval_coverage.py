@@ -3,8 +3,8 @@
 Run: ``.venv/bin/python docs/examples/interval_coverage.py`` (about 20 s).
 
 For each tissue preset, eight insertions are drawn with trial-to-trial variability
-(:func:`needlebend.presets.sample_tissue`) and simulated with the ground-truth rod
-(:func:`needlebend.insertion.simulate_insertion`). The tip deflection observed every
+(:func:`needlebend.experiments.presets.sample_tissue`) and simulated with the ground-truth rod
+(:func:`needlebend.experiments.simulator.simulate_insertion`). The tip deflection observed every
 5 mm from 20 mm to the last frame used gets normal noise of SD 0.05 mm. k0 and k1 are
 fitted by least squares, and the 95 % interval of the path at 140 mm
 (:meth:`needlebend.Identification.tip_path_interval`, same SD) is checked against the
@@ -18,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 from needlebend import LumpedModel, identify
-from needlebend.insertion import simulate_insertion
-from needlebend.presets import PRESETS, sample_tissue
+from needlebend.experiments.simulator import simulate_insertion
+from needlebend.experiments.presets import PRESETS, sample_tissue
 
 SD = 0.05e-3  # m
 DEPTHS = np.arange(0, 141) * 1e-3  # m, 1 mm frames

@@ -3,9 +3,9 @@
 SI units throughout (m, N, Pa, rad, N·m/rad).
 """
 
-from .identification import Identification, identify, reachable_deflection
-from .lumped import LumpedModel, Shape, radius_of_curvature
-from .needle import Needle
+from .model.identification import Identification, identify, reachable_deflection
+from .model.lumped import LumpedModel, Shape, radius_of_curvature
+from .model.needle import Needle
 
 __all__ = [
     "Needle",

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .identification import Identification  # noqa: E402
+from .model.identification import Identification  # noqa: E402
 
 
 def plot_identification(

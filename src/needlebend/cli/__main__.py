@@ -1,0 +1,5 @@
+"""``python -m needlebend.cli``."""
+
+from .app import main
+
+main()

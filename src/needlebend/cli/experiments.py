@@ -1,0 +1,283 @@
+"""CLI commands ``simulate``, ``check``, ``evaluate`` and ``demo-chain``.
+
+:func:`register` adds them to the main ``needlebend`` group::
+
+    needlebend simulate --preset gelatin --insertions 10 --out DATASET [--images] [--seed 1] [--force]
+    needlebend check DATASET
+    needlebend evaluate DATASET --out REPORT/ [--sampled-depth-mm 80] [--force]
+    needlebend demo-chain [--plot out/chain.png] [--force] [--json] [--preset biological] [--seed 1]
+                          [--sampled-depth-mm 40] [--dataset DIR]
+
+Lengths are in mm on the command line (the flag names say so). Bad input
+raises :class:`click.UsageError` with a one-line message (the main entry
+point prints ``error: …`` and exits 2). ``check`` prints every problem as
+``file, row R, column C: message`` and then fails with the count. No output
+folder that exists and is not empty is written into without ``--force``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shlex
+from pathlib import Path
+
+import click
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from ..experiments import dataset as ds_mod
+from .common import output_file
+from ..experiments.presets import PRESETS
+
+__all__ = ["register", "simulate_cmd", "check_cmd", "evaluate_cmd", "demo_chain_cmd"]
+
+
+def _progress(console: Console, label: str):
+    return Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console)
+
+
+def _out_folder(path: str, force: bool, flag: str = "--out") -> Path:
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise click.UsageError(f"{flag} {path!r} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise click.UsageError(f"{flag} {path!r} exists and is not empty; pass --force to write into it")
+    try:  # before any work: a folder that cannot be made is said at once
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise click.UsageError(f"{flag} {path!r}: cannot create the folder ({exc.strerror})") from None
+    return out
+
+
+@click.command("simulate")
+@click.option("--preset", type=click.Choice(sorted(PRESETS)), required=True, help="Tissue preset (seed 000's four tissues).")
+@click.option("--insertions", type=int, default=10, show_default=True, help="Number of insertions, 1–1000.")
+@click.option("--out", "out", type=str, required=True, help="Dataset folder to create.")
+@click.option("--seed", type=int, default=1, show_default=True, help="Seed of the random generator.")
+@click.option("--probe-plane-mm", type=float, default=40.0, show_default=True,
+              help="Depth of the fixed probe's plane, mm (probe_deflection_mm); 0 for none.")
+@click.option("--images", is_flag=True,
+              help="Render ultrasound (and, for the phantoms, camera) frames and measure the deflections from them.")
+@click.option("--us-step-mm", type=float, default=1.0, show_default=True, help="With --images: an ultrasound frame every this many mm.")
+@click.option("--camera-step-mm", type=float, default=2.0, show_default=True, help="With --images: a camera frame every this many mm.")
+@click.option("--force", is_flag=True, help="Write into a non-empty --out folder.")
+def simulate_cmd(preset, insertions, out, seed, probe_plane_mm, images, us_step_mm, camera_step_mm, force):
+    """Simulate insertions with the ground-truth simulator and write a dataset.
+
+    Without --images the measured deflections are the truth plus the documented noise; with --images they are
+    tracked in rendered transverse ultrasound frames (probe following the tip, and the fixed probe) and, for the
+    phantoms, segmented in camera frames, written as PLUS sequence metafiles under DATASET/images/.
+    """
+    from ..experiments.simulate import ImageMeasurement, image_pipeline_available, simulate_experiment
+
+    if not 1 <= insertions <= 1000:
+        raise click.UsageError(f"--insertions must be in [1, 1000] (got {insertions})")
+    p = PRESETS[preset]
+    if not (math.isfinite(probe_plane_mm) and 0 <= probe_plane_mm < p.final_depth * 1e3):
+        raise click.UsageError(f"--probe-plane-mm must be in [0, {p.final_depth * 1e3:g}) mm (got {probe_plane_mm:g})")
+    if seed < 0:
+        raise click.UsageError(f"--seed must be >= 0 (got {seed})")
+    for flag, v in (("--us-step-mm", us_step_mm), ("--camera-step-mm", camera_step_mm)):
+        if not (math.isfinite(v) and 0.1 <= v <= 20):
+            raise click.UsageError(f"{flag} must be in [0.1, 20] mm (got {v:g})")
+    measure = None
+    if images:
+        if not image_pipeline_available():
+            raise click.UsageError("--images needs the image pipeline (needlebend.imaging.synthetic, needlebend.imaging.transverse), "
+                                   "which cannot be imported; run without --images")
+        measure = ImageMeasurement.for_preset(p, us_step=us_step_mm * 1e-3, camera_step=camera_step_mm * 1e-3)
+    folder = _out_folder(out, force)
+    console = Console(stderr=True)
+    with _progress(console, f"simulating {preset}") as bar:
+        task = bar.add_task("insertions", total=insertions)
+        try:
+            path = simulate_experiment(p, insertions, folder, seed=seed, force=force,
+                                       probe_plane_depth=probe_plane_mm * 1e-3 if probe_plane_mm > 0 else None, measure=measure,
+                                       progress=lambda done, total: bar.update(task, completed=done))
+        except (ValueError, FileExistsError) as exc:
+            raise click.UsageError(str(exc).splitlines()[0]) from None
+    how = "deflections measured from images" if images else "deflections from the noise model"
+    click.echo(f"dataset written to {path} ({insertions} insertions, preset {preset}, seed {seed}; {how})")
+
+
+@click.command("check")
+@click.argument("dataset", type=str)
+def check_cmd(dataset):
+    """Validate a dataset folder; print every problem with file, row and column."""
+    problems = ds_mod.validate(dataset)
+    if problems:
+        for p in problems:
+            click.echo(str(p))
+        raise click.UsageError(f"{dataset}: {len(problems)} problem{'s' if len(problems) > 1 else ''} (first: {problems[0]})")
+    d = ds_mod.load(dataset)
+    n_frames = sum(ins.depth.size for ins in d.insertions)
+    click.echo(f"{dataset}: valid ({len(d.insertions)} insertions, {n_frames} frames, tissue {d.metadata['tissue']['name']!r})")
+
+
+@click.command("evaluate")
+@click.argument("dataset", type=str)
+@click.option("--out", "out", type=str, required=True, help="Report folder to create.")
+@click.option("--sampled-depth-mm", type=float, default=80.0, show_default=True, help="Sampled depth D of Fig. 11 and the comparison.")
+@click.option("--sweep-mm", type=str, default="30:140:5", show_default=True, help="Fig. 12 sampled depths START:STOP:STEP, mm.")
+@click.option("--reference", type=click.Choice(["auto", "truth", "measured"]), default="auto", show_default=True,
+              help="Errors against the truth (if the dataset has it) or the measurement.")
+@click.option("--tip-load-n", type=float, default=None, help="Tip load Q, N (default: from the thin-sample recordings).")
+@click.option("--n-links", type=int, default=50, show_default=True)
+@click.option("--scheme", type=click.Choice(["hencky", "paper"]), default="hencky", show_default=True)
+@click.option("--force", is_flag=True, help="Replace the report in a non-empty --out folder.")
+def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n, n_links, scheme, force):
+    """Run the seeds' evaluation protocol and write a Markdown + HTML report."""
+    from ..experiments.evaluation import EvaluationSettings, evaluate
+    from ..experiments.report import write_report
+
+    try:
+        d = ds_mod.load(dataset)
+    except ds_mod.DatasetError as exc:
+        raise click.UsageError(f"{dataset}: {exc}") from None
+    length_mm = d.needle.length * 1e3
+    final_mm = d.final_depth * 1e3
+    if not (math.isfinite(sampled_depth_mm) and 0 < sampled_depth_mm <= final_mm):
+        raise click.UsageError(f"--sampled-depth-mm must be in (0, {final_mm:g}] mm, the final depth (got {sampled_depth_mm:g})")
+    try:
+        a, b, c = (float(x) for x in sweep_mm.split(":"))
+    except ValueError:
+        raise click.UsageError(f"--sweep-mm must be START:STOP:STEP in mm, e.g. 30:140:5 (got {sweep_mm!r})") from None
+    if not (all(math.isfinite(v) for v in (a, b, c)) and 0 < a <= b <= length_mm and c > 0):
+        raise click.UsageError(f"--sweep-mm needs 0 < START <= STOP <= {length_mm:g} mm and STEP > 0 (got {sweep_mm!r})")
+    if tip_load_n is not None and not (math.isfinite(tip_load_n) and 0 < tip_load_n <= 1000):
+        raise click.UsageError(f"--tip-load-n must be in (0, 1000] N (got {tip_load_n:g})")
+    if not 2 <= n_links <= 100_000:
+        raise click.UsageError(f"--n-links must be in [2, 100000] (got {n_links})")
+    if reference == "truth" and any(ins.true_tip_deflection is None for ins in d.insertions):
+        raise click.UsageError("--reference truth needs the column true_tip_deflection_mm in every insertion table")
+    folder = _out_folder(out, force)
+    st = EvaluationSettings(sampled_depth=sampled_depth_mm * 1e-3, sweep_start=a * 1e-3, sweep_stop=b * 1e-3, sweep_step=c * 1e-3,
+                            n_links=n_links, scheme=scheme, reference=reference, tip_load=tip_load_n)
+    console = Console(stderr=True)
+    with _progress(console, "evaluating") as bar:
+        task = bar.add_task("work", total=None)
+        try:
+            ev = evaluate(d, st, progress=lambda done, total: bar.update(task, completed=done, total=total))
+        except ValueError as exc:
+            raise click.UsageError(str(exc).splitlines()[0]) from None
+    command = (f"needlebend evaluate {shlex.quote(dataset)} --out {shlex.quote(out)} --sampled-depth-mm {sampled_depth_mm:g} "
+               f"--sweep-mm {sweep_mm} --reference {reference} --n-links {n_links} --scheme {scheme}"
+               + (f" --tip-load-n {tip_load_n:g}" if tip_load_n is not None else "") + (" --force" if force else ""))
+    try:
+        write_report(ev, folder, force=force, command=command, dataset_path=str(dataset))
+    except FileExistsError as exc:
+        raise click.UsageError(str(exc)) from None
+    m = ev.fig12["minimum_depth"]
+    click.echo(f"report written to {folder / 'report.md'} (and report.html): Q = {ev.tip_load:.4g} N, reference {ev.reference}; "
+               f"error < 2 mm from D = {m.get('max_error<2mm', {}).get('depth', math.nan) * 1e3:g} mm, "
+               f"< 1 mm from D = {m.get('max_error<1mm', {}).get('depth', math.nan) * 1e3:g} mm")
+
+
+@click.command("demo-chain")
+@click.option("--plot", type=str, default="needlebend-chain.png", show_default=True, help="Figure to write (.png, .svg, .pdf).")
+@click.option("--force", is_flag=True, help="Replace an existing --plot file; write into a non-empty --dataset folder.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--preset", type=click.Choice(sorted(PRESETS)), default="biological", show_default=True, help="Tissue preset.")
+@click.option("--seed", type=int, default=1, show_default=True, help="Seed of the random generator.")
+@click.option("--sampled-depth-mm", type=float, default=40.0, show_default=True, help="Depth of the one frame used, mm.")
+@click.option("--dataset", "keep", type=str, default=None, help="Keep the generated one-insertion dataset in this folder.")
+def demo_chain_cmd(plot, force, as_json, preset, seed, sampled_depth_mm, keep):
+    """The whole chain on one simulated insertion: transverse frames → tracked deflection → identification
+    from the frame at the sampled depth → predicted path to the final depth against the truth."""
+    import tempfile
+    import time
+
+    import numpy as np
+
+    from ..experiments.evaluation import image_chain
+    from ..experiments.simulate import ImageMeasurement, simulate_experiment
+
+    started = time.perf_counter()
+    p = PRESETS[preset]
+    final_mm = p.final_depth * 1e3
+    if not (math.isfinite(sampled_depth_mm) and 0 < sampled_depth_mm <= final_mm):
+        raise click.UsageError(f"--sampled-depth-mm must be in (0, {final_mm:g}] mm, the final depth (got {sampled_depth_mm:g})")
+    if seed < 0:
+        raise click.UsageError(f"--seed must be >= 0 (got {seed})")
+    out = output_file("--plot", plot, force)
+    folder = _out_folder(keep, force, "--dataset") if keep is not None else None
+    measure = ImageMeasurement.for_preset(p, tip_source="ultrasound")
+    with tempfile.TemporaryDirectory(prefix="needlebend-chain-") as tmp:
+        root = folder if folder is not None else Path(tmp) / "experiment"
+        t0 = time.perf_counter()
+        simulate_experiment(p, 1, root, seed=seed, force=force, probe_plane_depth=None, measure=measure)
+        t1 = time.perf_counter()
+        ds = ds_mod.load(root)
+        try:
+            r = image_chain(ds, 0, "us_image", sampled_depth_mm * 1e-3)
+        except ValueError as exc:
+            raise click.UsageError(f"--sampled-depth-mm {sampled_depth_mm:g}: {str(exc).splitlines()[0]}") from None
+        t2 = time.perf_counter()
+        if out is not None:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            from ..experiments.report import plot_chain
+
+            plot_chain(r, out, title=f"{preset}, seed {seed}: one frame at {r.observation[0] * 1e3:g} mm → path to {final_mm:g} mm")
+    t3 = time.perf_counter()
+    d_mm = r.depth * 1e3
+    err = r.error * 1e3
+    tr_err = (r.tracked - r.truth) * 1e3
+    res = r.identification
+    timings = {"simulate_render_write_s": t1 - t0, "read_frames_s": r.timings["read"], "track_s": r.timings["track"],
+               "identify_predict_s": r.timings["identify"], "figure_s": t3 - t2, "total_s": t3 - started}
+    show = np.flatnonzero((np.abs(d_mm / 10.0 - np.round(d_mm / 10.0)) < 1e-6) | (np.abs(r.depth - r.observation[0]) < 1e-9))
+
+    def rnd(a):
+        return [None if not np.isfinite(v) else round(float(v), 4) for v in a]
+
+    if as_json:
+        click.echo(json.dumps({
+            "preset": preset, "seed": seed, "tip_load_n": r.tip_load, "insertion": r.insertion,
+            "observation_mm": [r.observation[0] * 1e3, r.observation[1] * 1e3], "k0": res.k0, "k1": res.k1,
+            "depths_mm": rnd(d_mm), "true_mm": rnd(r.truth * 1e3), "tracked_mm": rnd(r.tracked * 1e3),
+            "predicted_mm": rnd(r.predicted * 1e3), "error_mm": rnd(err),
+            "max_abs_error_mm": float(np.nanmax(np.abs(err))), "error_at_final_mm": float(err[-1]),
+            "tracking_median_abs_error_mm": float(np.nanmedian(np.abs(tr_err))), "found_fraction": r.found_fraction,
+            "frames": int(r.depth.size), "timings": timings, "plot": str(out) if out is not None else None,
+            "dataset": str(folder) if folder is not None else None}))
+        return
+    from rich.table import Table
+
+    console = Console()
+    console.print(f"[bold]{preset}[/bold], seed {seed}: one simulated insertion, {r.depth.size} transverse frames\n"
+                  f"  (probe following the tip, a frame every {measure.us_step * 1e3:g} mm)\n"
+                  f"tracked: needle found in {100 * r.found_fraction:.0f} % of the frames, "
+                  f"error median {np.nanmedian(np.abs(tr_err)):.3f} mm, max {np.nanmax(np.abs(tr_err)):.3f} mm\n"
+                  f"identified from the frame at {r.observation[0] * 1e3:g} mm (tracked {r.observation[1] * 1e3:.3f} mm),\n"
+                  f"  Q = {r.tip_load:.4g} N (seed Table I):\n"
+                  f"  seed's pattern search k0 = {res.k0:.5g}, k1 = {res.k1:.4g}")
+    table = Table(title=f"tip deflection, frames → tracked → predicted from one frame ({preset})")
+    for c in ("depth (mm)", "truth (mm)", "tracked (mm)", "predicted (mm)", "error (mm)"):
+        table.add_column(c, justify="right")
+
+    def f(v):
+        return "—" if not np.isfinite(v) else f"{v:.3f}"
+
+    for j in show:
+        mark = " *" if abs(r.depth[j] - r.observation[0]) < 1e-9 else ""
+        table.add_row(f"{d_mm[j]:g}{mark}", f(r.truth[j] * 1e3), f(r.tracked[j] * 1e3), f(r.predicted[j] * 1e3), f(err[j]))
+    console.print(table)
+    console.print(f"* the frame used. Prediction error over 0–{final_mm:g} mm: max {np.nanmax(np.abs(err)):.3f} mm,\n"
+                  f"  at {final_mm:g} mm {err[-1]:+.3f} mm (truth {r.truth[-1] * 1e3:.3f} mm)")
+    labels = {"simulate_render_write_s": "simulate + render + write", "read_frames_s": "read", "track_s": "track",
+              "identify_predict_s": "identify + predict", "figure_s": "figure"}
+    parts = [f"{labels[k]} {timings[k]:.2f} s" for k in labels]
+    console.print("runtime: " + ", ".join(parts[:3]) + ",\n  " + ", ".join(parts[3:]) + f"; total {timings['total_s']:.2f} s")
+    if out is not None:
+        console.print(f"figure written to {out}")
+    if folder is not None:
+        console.print(f"dataset kept in {folder} (frames: {folder / 'images' / r.insertion / 'us_image.mha'})")
+
+
+def register(group: click.Group) -> None:
+    """Add ``simulate``, ``check``, ``evaluate`` and ``demo-chain`` to ``group``."""
+    group.add_command(simulate_cmd)
+    group.add_command(check_cmd)
+    group.add_command(evaluate_cmd)
+    group.add_command(demo_chain_cmd)

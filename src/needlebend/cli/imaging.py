@@ -1,0 +1,375 @@
+"""CLI commands ``track-us`` and ``segment``.
+
+:func:`register` adds both to the main ``needlebend`` group::
+
+    needlebend track-us FRAMES... --pixel-spacing-mm 0.1 [--start-px X,Y] [--needle-radius-mm 0.635]
+                                  [--json] [--overlay out_dir/] [--force]
+    needlebend segment IMAGE --mm-per-px 0.2 [--entry-px X,Y] [--inserted-length-mm 80]
+                             [--polarity dark|bright|auto] [--json] [--overlay out.png] [--force]
+
+Lengths are mm and positions pixels on the command line (the option names
+say so); the library works in metres. The pixel spacing comes from the
+option when given, else from the file (DICOM, PLUS metafile, NRRD); one of the
+two is required. ``--json`` prints one JSON object (missing frames have
+``null`` positions); otherwise rich tables for people.
+
+Errors
+------
+Bad input -- an unreadable file, a spacing out of range, a start or entry
+point outside the image, an ROI larger than the image, an inserted length
+longer than the visible needle -- is raised as :class:`click.UsageError`
+with one line naming the option and the allowed range; the main entry point
+prints ``error: <message>`` and exits with 2. Overlays never replace an input
+file, and replace an existing output only with ``--force``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import click
+import numpy as np
+
+from .common import output_file
+
+if TYPE_CHECKING:
+    from ..imaging.io import ImageSequence
+
+__all__ = ["register", "track_us_cmd", "segment_cmd"]
+
+MAX_SPACING_MM = 10.0
+MAX_RADIUS_MM = 10.0
+MAX_LENGTH_MM = 10_000.0
+
+
+# ---------------------------------------------------------------------- parsing
+def _pair(name: str, text: str | None) -> tuple[float, float] | None:
+    """Parse ``X,Y`` (two finite numbers)."""
+    if text is None:
+        return None
+    try:
+        x, y = (float(p) for p in text.split(","))
+    except ValueError:
+        raise click.UsageError(f"{name} must be X,Y in pixels, e.g. 120,80 (got {text!r})") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise click.UsageError(f"{name} must be finite (got {text!r})")
+    return x, y
+
+
+def _spacing_mm(name: str, text: str | None) -> tuple[float, float] | None:
+    """Parse ``S`` or ``SX,SY`` in mm, each in (0, 10]."""
+    if text is None:
+        return None
+    try:
+        parts = [float(p) for p in text.split(",")]
+    except ValueError:
+        raise click.UsageError(f"{name} must be a number of mm, or X,Y (got {text!r})") from None
+    if len(parts) not in (1, 2):
+        raise click.UsageError(f"{name} must be one value or X,Y (got {text!r})")
+    for v in parts:
+        if not math.isfinite(v) or not (0 < v <= MAX_SPACING_MM):
+            raise click.UsageError(f"{name} must be in (0, {MAX_SPACING_MM:g}] mm (got {text!r})")
+    return (parts[0], parts[-1])
+
+
+def _in_range(name: str, value: float | None, lo: float, hi: float, unit: str):
+    if value is None:
+        return None
+    if not math.isfinite(value) or not (lo < value <= hi):
+        raise click.UsageError(f"{name} must be in ({lo:g}, {hi:g}] {unit} (got {value:g})")
+    return value
+
+
+def _read(paths) -> ImageSequence:
+    from ..imaging.io import read_sequence
+
+    try:
+        return read_sequence([Path(p) for p in paths])
+    except ValueError as exc:
+        raise click.UsageError(str(exc).splitlines()[0]) from None
+
+
+def _resolve_spacing_m(option: str, given_mm, seq) -> tuple[tuple[float, float], str]:
+    """The spacing (x, y) in m and where it came from ('option' or 'file')."""
+    if given_mm is not None:
+        if seq.spacing_m is not None:
+            file_mm = (seq.spacing_m[0] * 1e3, seq.spacing_m[1] * 1e3)
+            if any(abs(a - b) > 0.01 * b for a, b in zip(given_mm, file_mm)):
+                click.echo(
+                    f"warning: {option} {given_mm[0]:g},{given_mm[1]:g} differs from the file's "
+                    f"{file_mm[0]:g},{file_mm[1]:g} mm; using {option}",
+                    err=True,
+                )
+        return (given_mm[0] * 1e-3, given_mm[1] * 1e-3), "option"
+    if seq.spacing_m is None:
+        raise click.UsageError(f"{option} is required: {seq.source} gives no pixel spacing")
+    return seq.spacing_m, "file"
+
+
+def _rgb(frame: np.ndarray) -> np.ndarray:
+    """A grey frame as uint8 RGB for drawing."""
+    from skimage.exposure import rescale_intensity
+
+    f = np.asarray(frame)
+    if f.dtype != np.uint8:
+        f = rescale_intensity(f.astype(float), out_range=(0, 255)).astype(np.uint8)
+    return np.repeat(f[..., None], 3, axis=-1)
+
+
+def _cross(img, x, y, size, colour):
+    rows, cols = img.shape[:2]
+    xi, yi = int(round(x)), int(round(y))
+    for d in range(-size, size + 1):
+        for px, py in ((xi + d, yi), (xi, yi + d)):
+            if 0 <= px < cols and 0 <= py < rows:
+                img[py, px] = colour
+
+
+def _echo(table_rows, title, columns, lines=()):
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    for line in lines:
+        console.print(line)
+    table = Table(title=title)
+    for c in columns:
+        table.add_column(c, justify="right")
+    for r in table_rows:
+        table.add_row(*r)
+    console.print(table)
+
+
+def _num(x, fmt="{:.3f}"):
+    return None if x is None or not math.isfinite(x) else float(fmt.format(x))
+
+
+# ---------------------------------------------------------------------- track-us
+@click.command("track-us")
+@click.argument("frames", nargs=-1, required=True, type=click.Path(dir_okay=True, path_type=Path))
+@click.option("--pixel-spacing-mm", "spacing_text", help="Pixel size, mm: S or X,Y (default: from the file).")
+@click.option("--start-px", "start_text", help="Needle position in the first frame, X,Y pixels (default: automatic).")
+@click.option("--needle-radius-mm", type=float, default=0.635, show_default=True, help="Outer needle radius, mm.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--overlay", "overlay_dir", type=click.Path(path_type=Path), help="Folder for overlay PNGs (ROI and found point).")
+@click.option("--force", is_flag=True, help="Replace existing overlay files.")
+def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, as_json, overlay_dir, force):
+    """Track the needle's cross-section through transverse ultrasound FRAMES (images, video, DICOM, PLUS)."""
+    from ..imaging.transverse import roi_half_size_px, track
+
+    spacing_mm = _spacing_mm("--pixel-spacing-mm", spacing_text)
+    start = _pair("--start-px", start_text)
+    _in_range("--needle-radius-mm", needle_radius_mm, 0.0, MAX_RADIUS_MM, "mm")
+    seq = _read(frames)
+    spacing_m, source = _resolve_spacing_m("--pixel-spacing-mm", spacing_mm, seq)
+    rows, cols = seq.shape
+    if start is not None and not (0 <= start[0] <= cols - 1 and 0 <= start[1] <= rows - 1):
+        raise click.UsageError(
+            f"--start-px must be inside the image, x in [0, {cols - 1}] and y in [0, {rows - 1}] px (got {start_text})"
+        )
+    half = roi_half_size_px(needle_radius_mm * 1e-3, spacing_m)
+    if 2 * half[0] + 1 > cols or 2 * half[1] + 1 > rows:
+        raise click.UsageError(
+            f"the ROI (10 needle radii = {2 * half[0] + 1}x{2 * half[1] + 1} px) is larger than the image "
+            f"({cols}x{rows} px): check --pixel-spacing-mm and --needle-radius-mm"
+        )
+    width_px = 10.0 * needle_radius_mm * 1e-3 / max(spacing_m)
+    if width_px < 5.0:
+        raise click.UsageError(
+            f"the ROI (10 needle radii) is under 5 px ({width_px:.1f} px): check --pixel-spacing-mm and --needle-radius-mm"
+        )
+    targets = []
+    if overlay_dir is not None:
+        if overlay_dir.exists() and not overlay_dir.is_dir():
+            raise click.UsageError(f"--overlay {str(overlay_dir)!r} is a file; give a folder")
+        targets = [overlay_dir / f"overlay_{i:04d}.png" for i in range(seq.n_frames)]
+        inputs = {Path(p).resolve() for p in frames if Path(p).exists()}
+        for t in targets:
+            if t.exists() and t.resolve() in inputs:
+                raise click.UsageError(f"--overlay would replace the input {str(t)!r}; choose another folder")
+        existing = [t for t in targets if t.exists()]
+        if existing and not force:
+            raise click.UsageError(f"--overlay {str(existing[0])!r} exists; pass --force to replace it")
+    try:
+        result = track(seq.frames, spacing_m, needle_radius_mm * 1e-3, start_px=start, origin_m=seq.origin_m)
+    except ValueError as exc:
+        raise click.UsageError(str(exc).splitlines()[0]) from None
+
+    if targets:
+        _write_track_overlays(seq, result, targets, overlay_dir, needle_radius_mm * 1e-3 / np.asarray(spacing_m))
+
+    defl = result.deflection_m
+    records = []
+    for i in range(seq.n_frames):
+        f = bool(result.found[i])
+        rec = {
+            "index": i,
+            "x_mm": _num(result.x_m[i] * 1e3) if f else None,
+            "y_mm": _num(result.y_m[i] * 1e3) if f else None,
+            "found": f,
+            "confidence": _num(result.confidence[i]),
+            "dx_mm": _num(defl[i, 0] * 1e3) if f else None,
+            "dy_mm": _num(defl[i, 1] * 1e3) if f else None,
+        }
+        if seq.timestamps_s is not None:
+            rec["time_s"] = _num(seq.timestamps_s[i], "{:.6f}")
+        records.append(rec)
+    out = {
+        "frames": records,
+        "axis_mm": [_num(v * 1e3) for v in result.axis_m],
+        "pixel_spacing_mm": [_num(v * 1e3, "{:.6g}") for v in spacing_m],
+        "spacing_from": source,
+        "found_fraction": _num(float(np.mean(result.found))),
+        "source": seq.source,
+    }
+    if as_json:
+        click.echo(json.dumps(out))
+        return
+    lines = [
+        f"[bold]{seq.n_frames} frames[/bold] from {seq.source}; pixel {spacing_m[0] * 1e3:g} x {spacing_m[1] * 1e3:g} mm ({source});"
+        f" needle found in {int(result.found.sum())} of {seq.n_frames}",
+        f"unbent axis at x = {result.axis_m[0] * 1e3:.3f} mm, y = {result.axis_m[1] * 1e3:.3f} mm"
+        if np.all(np.isfinite(result.axis_m))
+        else "unbent axis: not found",
+    ]
+    if targets:
+        lines.append(f"overlays: {overlay_dir}/overlay_0000.png ... ({len(targets)} files)")
+    fmt = lambda v: "—" if v is None else f"{v:.3f}"  # noqa: E731
+    rows_out = [
+        (str(r["index"]), fmt(r["x_mm"]), fmt(r["y_mm"]), fmt(r["dx_mm"]), fmt(r["dy_mm"]), "yes" if r["found"] else "no", f"{r['confidence']:.2f}")
+        for r in records
+    ]
+    _echo(rows_out, "needle cross-section per frame", ["frame", "x mm", "y mm", "dx mm", "dy mm", "found", "confidence"], lines)
+
+
+def _write_track_overlays(seq, result, targets, folder: Path, r_px):
+    import imageio.v3 as iio
+    from skimage.draw import circle_perimeter, rectangle_perimeter
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise click.UsageError(f"--overlay {str(folder)!r}: cannot create it ({exc.strerror})") from None
+    rows, cols = seq.shape
+    for i, target in enumerate(targets):
+        img = _rgb(seq.frames[i])
+        c0, r0, c1, r1 = (int(v) for v in result.roi_px[i])
+        colour = (255, 210, 0) if result.found[i] else (255, 60, 60)
+        rr, cc = rectangle_perimeter((r0, c0), end=(r1 - 1, c1 - 1), shape=(rows, cols), clip=True)
+        img[rr, cc] = colour
+        if result.found[i]:
+            rad = max(2, int(round(float(np.mean(r_px)))))
+            rr, cc = circle_perimeter(int(round(result.y_px[i])), int(round(result.x_px[i])), rad, shape=(rows, cols))
+            img[rr, cc] = (0, 255, 80)
+            _cross(img, result.x_px[i], result.y_px[i], 2, (0, 255, 80))
+        iio.imwrite(target, img)
+
+
+# ---------------------------------------------------------------------- segment
+@click.command("segment")
+@click.argument("image", type=click.Path(dir_okay=True, path_type=Path))
+@click.option("--mm-per-px", "spacing_text", help="Pixel size, mm (square pixels; default: from the file).")
+@click.option("--entry-px", "entry_text", help="Where the needle enters the tissue, X,Y pixels.")
+@click.option("--inserted-length-mm", type=float, help="Inserted length; the tip is then found by arc length.")
+@click.option("--polarity", type=click.Choice(["dark", "bright", "auto"]), default="auto", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--overlay", "overlay_path", type=click.Path(path_type=Path), help="PNG with the fitted curve and the tip.")
+@click.option("--force", is_flag=True, help="Replace an existing overlay.")
+def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, as_json, overlay_path, force):
+    """Segment the needle and find its tip in one longitudinal IMAGE (camera or ultrasound)."""
+    from ..imaging.longitudinal import segment
+
+    spacing_mm = _spacing_mm("--mm-per-px", spacing_text)
+    if spacing_mm is not None and spacing_mm[0] != spacing_mm[1]:
+        raise click.UsageError(f"--mm-per-px must be one value (square pixels) (got {spacing_text!r})")
+    entry = _pair("--entry-px", entry_text)
+    _in_range("--inserted-length-mm", inserted_length_mm, 0.0, MAX_LENGTH_MM, "mm")
+    if overlay_path is not None:
+        output_file("--overlay", overlay_path, force, (".png",), [image])
+    seq = _read([image])
+    if seq.n_frames != 1:
+        raise click.UsageError(f"IMAGE {str(image)!r} has {seq.n_frames} frames; segment takes one image")
+    spacing_m, source = _resolve_spacing_m("--mm-per-px", spacing_mm, seq)
+    if abs(spacing_m[0] - spacing_m[1]) > 1e-3 * spacing_m[0]:
+        raise click.UsageError(
+            f"--mm-per-px is required: the file's pixels are not square ({spacing_m[0] * 1e3:g} x {spacing_m[1] * 1e3:g} mm)"
+        )
+    h = float(spacing_m[0])
+    rows, cols = seq.shape
+    if entry is not None and not (0 <= entry[0] <= cols - 1 and 0 <= entry[1] <= rows - 1):
+        raise click.UsageError(
+            f"--entry-px must be inside the image, x in [0, {cols - 1}] and y in [0, {rows - 1}] px (got {entry_text})"
+        )
+    length_m = None if inserted_length_mm is None else inserted_length_mm * 1e-3
+    try:
+        seg = segment(seq.frames[0], h, entry_px=entry, inserted_length_m=length_m, polarity=polarity, origin_m=seq.origin_m)
+    except ValueError as exc:
+        raise click.UsageError(str(exc).splitlines()[0]) from None
+    if overlay_path is not None:
+        _write_segment_overlay(seq.frames[0], seg, overlay_path)
+
+    curve = seg.curve_px[:: max(1, len(seg.curve_px) // 400)]
+    if not np.allclose(curve[-1], seg.curve_px[-1]):
+        curve = np.vstack([curve, seg.curve_px[-1]])
+    out = {
+        "tip_px": [round(float(v), 2) for v in seg.tip_px],
+        "tip_mm": [round(float(v) * 1e3, 3) for v in seg.tip_m],
+        "curve": [[round(float(x), 2), round(float(y), 2)] for x, y in curve],
+        "method": seg.method,
+        "polarity": seg.polarity,
+        "entry_px": [round(float(v), 2) for v in seg.entry_px],
+        "length_mm": round(seg.length_px * h * 1e3, 3),
+        "mm_per_px": round(h * 1e3, 6),
+        "spacing_from": source,
+        "inliers": seg.inliers,
+        "snr": round(seg.snr, 2),
+    }
+    if seg.intensity_tip_px is not None:
+        out["intensity_tip_px"] = [round(float(v), 2) for v in seg.intensity_tip_px]
+    if as_json:
+        click.echo(json.dumps(out))
+        return
+    lines = [
+        f"[bold]{image}[/bold]: {cols}x{rows} px, {h * 1e3:g} mm/px ({source})",
+        f"needle {seg.polarity}, tip by {seg.method}, {seg.inliers} RANSAC inliers, {seg.snr:.1f} noise levels out",
+    ]
+    if overlay_path is not None:
+        lines.append(f"overlay: {overlay_path}")
+    rows_out = [
+        ("entry", f"{seg.entry_px[0]:.1f}", f"{seg.entry_px[1]:.1f}", f"{seg.entry_m[0] * 1e3:.2f}", f"{seg.entry_m[1] * 1e3:.2f}"),
+        ("tip", f"{seg.tip_px[0]:.1f}", f"{seg.tip_px[1]:.1f}", f"{seg.tip_m[0] * 1e3:.2f}", f"{seg.tip_m[1] * 1e3:.2f}"),
+    ]
+    if seg.intensity_tip_px is not None and seg.method != "intensity":
+        ix, iy = seg.intensity_tip_px
+        rows_out.append(("tip (intensity check)", f"{ix:.1f}", f"{iy:.1f}", f"{(seq.origin_m[0] + ix * h) * 1e3:.2f}", f"{(seq.origin_m[1] + iy * h) * 1e3:.2f}"))
+    rows_out.append(("arc length entry→tip", "", "", f"{seg.length_px * h * 1e3:.2f}", ""))
+    _echo(rows_out, "needle", ["point", "x px", "y px", "x mm", "y mm"], lines)
+
+
+def _write_segment_overlay(frame, seg, path: Path):
+    import imageio.v3 as iio
+
+    img = _rgb(frame)
+    rows, cols = img.shape[:2]
+    pts = np.round(seg.curve_px).astype(int)
+    ok = (pts[:, 0] >= 0) & (pts[:, 0] < cols) & (pts[:, 1] >= 0) & (pts[:, 1] < rows)
+    img[pts[ok, 1], pts[ok, 0]] = (0, 200, 255)
+    _cross(img, seg.entry_px[0], seg.entry_px[1], 4, (255, 210, 0))
+    _cross(img, seg.tip_px[0], seg.tip_px[1], 6, (255, 40, 40))
+    iio.imwrite(path, img)
+
+
+def register(group: click.Group) -> None:
+    """Add ``track-us`` and ``segment`` to ``group``."""
+    group.add_command(track_us_cmd)
+    group.add_command(segment_cmd)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    _g = click.Group("needlebend")
+    register(_g)
+    _g(sys.argv[1:])

@@ -1,0 +1,391 @@
+"""The evaluation report: Markdown + HTML, figures as PNG and SVG, tables as CSV.
+
+:func:`write_report` turns an :class:`needlebend.experiments.evaluation.Evaluation` into a
+self-contained folder::
+
+    REPORT/
+      report.md, report.html      the tables, the figures, the settings
+      settings.json               everything needed to repeat the run
+      fig11.png/.svg, fig12.png/.svg, comparison.png/.svg
+      fig11_insertions.csv, fig11_mean_error.csv, fig12.csv, table2.csv,
+      transfer.csv, table1_virtual_sensor.csv, comparison.csv, measurement.csv
+
+Lengths are written in mm (column names say so). I/O only; no numerics here.
+"""
+
+from __future__ import annotations
+
+import csv
+import html
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .evaluation import Evaluation  # noqa: E402
+
+__all__ = ["write_report", "plot_chain", "REPORT_FILES"]
+
+REPORT_FILES = (
+    "report.md", "report.html", "settings.json", "fig11.png", "fig11.svg", "fig12.png", "fig12.svg",
+    "comparison.png", "comparison.svg", "fig11_insertions.csv", "fig11_mean_error.csv", "fig12.csv",
+    "table2.csv", "transfer.csv", "table1_virtual_sensor.csv", "comparison.csv", "measurement.csv",
+)
+
+
+def _mm(x) -> float:
+    return float(x) * 1e3 if x is not None and math.isfinite(float(x)) else math.nan
+
+
+def _fmt(x, nd=3) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "–"
+    if isinstance(x, (int, np.integer)):
+        return str(x)
+    return f"{x:.{nd}f}"
+
+
+def _write_csv(path: Path, header, rows) -> None:
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(header)
+        for r in rows:
+            w.writerow(["" if isinstance(v, float) and not math.isfinite(v) else (f"{v:.6g}" if isinstance(v, float) else v) for v in r])
+
+
+def _save(fig, out: Path, stem: str) -> None:
+    fig.savefig(out / f"{stem}.png", dpi=110)
+    fig.savefig(out / f"{stem}.svg")
+    plt.close(fig)
+
+
+def _fig11(ev: Evaluation, out: Path) -> None:
+    f = ev.fig11
+    rows = [r for r in f["insertions"] if math.isfinite(r["k0"])]
+    fig, axes = plt.subplots(4, 1, figsize=(6.4, 10.0), sharex=False)
+    ax = axes[0]
+    if rows:
+        r = rows[0]
+        d = r["depth"] * 1e3
+        ax.plot(d, r["measured"] * 1e3, ".", ms=2, color="0.6", label="measured")
+        ax.plot(d, r["reference"] * 1e3, color="k", lw=1, label=f"reference ({ev.reference})")
+        ax.plot(d, r["predicted"] * 1e3, color="tab:blue", label=f"predicted, k0 = {r['k0']:.4g}, k1 = {r['k1']:.3g}")
+        ax.plot([r["observation"][0] * 1e3], [r["observation"][1] * 1e3], "o", color="tab:red", label="sampled data point")
+        ax.set_title(f"{ev.dataset_name}: insertion {r['id']}, sampled depth {f['sampled_depth'] * 1e3:g} mm", fontsize=9)
+        axes[1].plot(f["joint_arc_from_tip"][::-1] * 1e3, r["stiffness"][::-1], color="tab:green")
+        axes[1].set_xlabel("joint distance from the tip (mm)")
+        axes[1].set_ylabel("K + T (N·m/rad)")
+        axes[2].plot(d, (r["predicted"] - r["reference"]) * 1e3, color="tab:purple")
+    ax.set_ylabel("tip deflection (mm)")
+    ax.legend(fontsize=7)
+    axes[2].set_ylabel("error (mm)")
+    axes[2].axhline(0, color="0.7", lw=0.8)
+    d = f["depth"] * 1e3
+    axes[3].plot(d, f["mean_error"] * 1e3, color="tab:orange", label="mean over insertions")
+    axes[3].fill_between(d, (f["mean_error"] - f["std_error"]) * 1e3, (f["mean_error"] + f["std_error"]) * 1e3,
+                         color="tab:orange", alpha=0.25, label="± standard deviation")
+    axes[3].axhline(0, color="0.7", lw=0.8)
+    axes[3].set_ylabel("error (mm)")
+    axes[3].set_xlabel("insertion depth (mm)")
+    axes[3].legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, out, "fig11")
+
+
+def _fig12(ev: Evaluation, out: Path) -> None:
+    rows = ev.fig12["rows"]
+    D = np.array([r["sampled_depth"] for r in rows]) * 1e3
+    fig, axes = plt.subplots(3, 1, figsize=(6.4, 8.0), sharex=True)
+    for ax, key, label in zip(axes, ("max_error", "mean_error", "end_error"),
+                              ("ε_v: average max error", "ε_d: average mean error", "error at the final depth")):
+        m = np.array([r[key] for r in rows]) * 1e3
+        s = np.array([r[key + "_std"] for r in rows]) * 1e3
+        ax.errorbar(D, m, yerr=s, fmt="o-", ms=3, capsize=2)
+        for thr in ev.settings.thresholds:
+            ax.axhline(thr * 1e3, color="0.6", lw=0.8, ls="--")
+        ax.set_ylabel(f"{label} (mm)", fontsize=8)
+    axes[-1].set_xlabel("depth of the sampled data point (mm)")
+    axes[0].set_title(f"{ev.dataset_name}: error vs sampled depth (mean ± std over insertions)", fontsize=9)
+    fig.tight_layout()
+    _save(fig, out, "fig12")
+
+
+def _fig_comparison(ev: Evaluation, out: Path) -> None:
+    rows = ev.comparison
+    fig, ax = plt.subplots(figsize=(7.0, 3.6))
+    cols = ("past_mean", "future_mean", "end", "max")
+    w = 0.18
+    x = np.arange(len(rows))
+    for i, c in enumerate(cols):
+        ax.bar(x + (i - 1.5) * w, [_mm(r[c]) for r in rows], w, yerr=[_mm(r[c + "_std"]) if r["n"] > 1 else 0 for r in rows],
+               label={"past_mean": "mean |e|, d <= D", "future_mean": "mean |e|, d > D", "end": "|e| at final depth",
+                      "max": "max |e|"}[c], capsize=2)
+    ax.set_xticks(x, [f"({r['method']})" for r in rows])
+    ax.set_ylabel("error (mm)")
+    ax.set_title(f"{ev.dataset_name}: estimators side by side, D = {ev.settings.sampled_depth * 1e3:g} mm", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, out, "comparison")
+
+
+def _md_table(header, rows) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def write_report(ev: Evaluation, out, *, force: bool = False, command: str = "", dataset_path: str = "") -> Path:
+    """Write the report folder (module docstring).
+
+    Parameters
+    ----------
+    ev : Evaluation
+    out : path
+        Folder; must not exist or be empty unless ``force`` (then only the
+        report's own files are replaced).
+    force : bool
+    command : str
+        The command line to record.
+    dataset_path : str
+        Recorded in the settings.
+
+    Returns
+    -------
+    Path
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise FileExistsError(f"{out} exists and is not empty; pass --force to replace the report in it")
+    out.mkdir(parents=True, exist_ok=True)
+    st = ev.settings
+    settings = {"command": command, "dataset": dataset_path, "dataset_name": ev.dataset_name,
+                "evaluation_settings": ev.settings_dict(), "tip_load_n": ev.tip_load, "tip_load_source": ev.tip_load_source,
+                "tip_load_std_n": ev.tip_load_std if math.isfinite(ev.tip_load_std) else None, "reference": ev.reference,
+                "failures": ev.failures}
+    from .. import __version__
+
+    settings["needlebend_version"] = __version__
+    (out / "settings.json").write_text(json.dumps(settings, indent=2, default=float) + "\n", encoding="utf-8")
+    _fig11(ev, out)
+    _fig12(ev, out)
+    _fig_comparison(ev, out)
+
+    f11 = ev.fig11["insertions"]
+    _write_csv(out / "fig11_insertions.csv", ["insertion", "k0", "k1", "max_error_mm", "mean_error_mm", "end_error_mm"],
+               [[r["id"], r["k0"], r["k1"], _mm(r["errors"].max), _mm(r["errors"].mean), _mm(r["errors"].end)] for r in f11])
+    _write_csv(out / "fig11_mean_error.csv", ["depth_mm", "mean_error_mm", "std_error_mm"],
+               [[_mm(d), _mm(m), _mm(s)] for d, m, s in zip(ev.fig11["depth"], ev.fig11["mean_error"], ev.fig11["std_error"])])
+    rows12 = ev.fig12["rows"]
+    _write_csv(out / "fig12.csv", ["sampled_depth_mm", "max_error_mm", "max_error_std_mm", "mean_error_mm", "mean_error_std_mm",
+                                   "end_error_mm", "end_error_std_mm", "insertions"],
+               [[_mm(r["sampled_depth"]), _mm(r["max_error"]), _mm(r["max_error_std"]), _mm(r["mean_error"]),
+                 _mm(r["mean_error_std"]), _mm(r["end_error"]), _mm(r["end_error_std"]), r["n"]] for r in rows12])
+    t2 = ev.table2
+    t2rows = [["k0 (N·m^(1-k1)/rad)", t2["k0"]["mean"], t2["k0"]["std"], t2["k0"]["n"]],
+              ["k1", t2["k1"]["mean"], t2["k1"]["std"], t2["k1"]["n"]],
+              ["max error (mm)", _mm(t2["max"]["mean"]), _mm(t2["max"]["std"]), t2["max"]["n"]],
+              ["mean error (mm)", _mm(t2["mean"]["mean"]), _mm(t2["mean"]["std"]), t2["mean"]["n"]],
+              ["error at final depth (mm)", _mm(t2["end"]["mean"]), _mm(t2["end"]["std"]), t2["end"]["n"]]]
+    _write_csv(out / "table2.csv", ["quantity", "average", "deviation", "n"], t2rows)
+    tr = ev.transfer
+    _write_csv(out / "transfer.csv", ["insertion", "max_error_mm", "mean_error_mm", "end_error_mm"],
+               [[r["id"], _mm(r["max_error"]), _mm(r["mean_error"]), _mm(r["end_error"])] for r in tr["rows"]])
+    _write_csv(out / "table1_virtual_sensor.csv", ["model", "depth_mm", "mae_mm", "mean_abs_deflection_mm", "standard_error_mm", "trials"],
+               [[r["model"], _mm(r["depth"]), _mm(r["mae"]), _mm(r["mean_abs_deflection"]), _mm(r["standard_error"]), r["n"]]
+                for r in ev.virtual_sensor])
+    _write_csv(out / "comparison.csv", ["method", "label", "insertions", "past_mean_error_mm", "past_std_mm", "future_mean_error_mm",
+                                        "future_std_mm", "end_error_mm", "end_std_mm", "max_error_mm", "max_std_mm"],
+               [[r["method"], r["label"], r["n"], _mm(r["past_mean"]), _mm(r["past_mean_std"]), _mm(r["future_mean"]),
+                 _mm(r["future_mean_std"]), _mm(r["end"]), _mm(r["end_std"]), _mm(r["max"]), _mm(r["max_std"])]
+                for r in ev.comparison])
+
+    meas_header = ["column", "measured_from", "frames_expected", "frames_measured", "median_abs_error_mm", "p95_abs_error_mm",
+                   "max_abs_error_mm", "bias_mm", "rms_error_mm"]
+    meas_rows = [[r["column"], r["source"], r["expected"], r["measured"], _mm(r["median"]), _mm(r["p95"]), _mm(r["max"]),
+                  _mm(r["bias"]), _mm(r["rms"])] for r in ev.measurement]
+    _write_csv(out / "measurement.csv", meas_header, meas_rows)
+
+    # ---- Markdown
+    md = [f"# Evaluation report: {ev.dataset_name}", ""]
+    md += [f"Tip load Q = {ev.tip_load:.4g} N ({ev.tip_load_source}"
+           + (f", trial σ = {ev.tip_load_std:.3g} N" if math.isfinite(ev.tip_load_std) else "") + ")."
+           f" Errors are against the **{ev.reference}** tip deflection. Lumped model: n = {st.n_links}, scheme {st.scheme!r}.",
+           "", f"Repeat with: `{command}`" if command else "", ""]
+    if ev.measurement:
+        md += ["## Measured deflections against the truth", "",
+               "Over all insertions; *measured from* is the image column the values were tracked or segmented in "
+               "(empty: not from images in this dataset).", "",
+               _md_table(["column", "measured from", "frames", "measured", "median |e| (mm)", "p95 |e| (mm)", "max |e| (mm)",
+                          "bias (mm)", "RMS (mm)"],
+                         [[f"`{r[0]}`", f"`{r[1]}`" if r[1] else "–", r[2], r[3]] + [_fmt(v) for v in r[4:]] for r in meas_rows]), ""]
+    md += ["## Fig. 11 — one image at the sampled depth", "",
+           f"Sampled depth D = {ev.fig11['sampled_depth'] * 1e3:g} mm; (k0, k1) by the seed's pattern search.", "",
+           "![fig11](fig11.png)", "",
+           _md_table(["insertion", "k0", "k1", "max error (mm)", "mean error (mm)", "error at final depth (mm)"],
+                     [[r["id"], _fmt(r["k0"], 4), _fmt(r["k1"], 4), _fmt(_mm(r["errors"].max)), _fmt(_mm(r["errors"].mean)),
+                       _fmt(_mm(r["errors"].end))] for r in f11]), ""]
+    md += ["## Fig. 12 — error versus the depth of the sampled data point", "", "![fig12](fig12.png)", "",
+           _md_table(["D (mm)", "ε_v (mm)", "σ", "ε_d (mm)", "σ", "error at final depth (mm)", "σ", "n"],
+                     [[_fmt(_mm(r["sampled_depth"]), 0), _fmt(_mm(r["max_error"])), _fmt(_mm(r["max_error_std"])),
+                       _fmt(_mm(r["mean_error"])), _fmt(_mm(r["mean_error_std"])), _fmt(_mm(r["end_error"])),
+                       _fmt(_mm(r["end_error_std"])), r["n"]] for r in rows12]), "",
+           "Smallest sampled depth from which on the error stays below the threshold:", "",
+           _md_table(["criterion", "depth (mm)", "fraction of final depth"],
+                     [[k, _fmt(_mm(v["depth"]), 0), _fmt(100 * v["fraction_of_final"], 0) + " %" if math.isfinite(v["fraction_of_final"]) else "–"]
+                      for k, v in ev.fig12["minimum_depth"].items()]), ""]
+    md += [f"## Table II — identified parameters and errors (sampled depths >= {t2['min_sampled_depth'] * 1e3:g} mm)", "",
+           _md_table(["quantity", "average", "deviation", "n"], [[a, _fmt(b, 4), _fmt(c, 4), d] for a, b, c, d in t2rows]), "",
+           "k0 is in N·m^(1−k1)/rad for the lumped model's n and scheme (its value is tied to n; see docs/method.md §6).", ""]
+    md += [f"## §VII — calibrate on insertion {tr['calibrated_on']}, predict the next ones", "",
+           f"Least squares on every measured frame of insertion {tr['calibrated_on']}: k0 = {_fmt(tr['k0'], 4)}, k1 = {_fmt(tr['k1'], 4)}.", "",
+           _md_table(["insertion", "max error (mm)", "mean error (mm)", "error at final depth (mm)"],
+                     [[r["id"], _fmt(_mm(r["max_error"])), _fmt(_mm(r["mean_error"])), _fmt(_mm(r["end_error"]))] for r in tr["rows"]]), ""]
+    md += ["## Seed 002 Table I — virtual sensor", ""]
+    if ev.virtual_sensor:
+        md += [_md_table(["model", "depth (mm)", "MAE (mm)", "|δ̄| (mm)", "σ/√n (mm)", "n"],
+                         [[r["model"], _fmt(_mm(r["depth"]), 0), _fmt(_mm(r["mae"])), _fmt(_mm(r["mean_abs_deflection"])),
+                           _fmt(_mm(r["standard_error"])), r["n"]] for r in ev.virtual_sensor]), ""]
+    else:
+        md += ["The dataset has no force/moment columns.", ""]
+    md += [f"## Side by side (insertions 2…n, D = {st.sampled_depth * 1e3:g} mm); **bold** = best in the column", "",
+           "![comparison](comparison.png)", ""]
+
+    def cell(r, c):
+        s = f"{_fmt(_mm(r[c]))} ± {_fmt(_mm(r[c + '_std']))}" if r["n"] else "–"
+        return f"**{s}**" if r.get(c + "_best") else s
+
+    md += [_md_table(["", "method", "n", "mean error d <= D (mm)", "mean error d > D (mm)", "error at final depth (mm)", "max error (mm)"],
+                     [[f"({r['method']})", r["label"], r["n"], cell(r, "past_mean"), cell(r, "future_mean"), cell(r, "end"), cell(r, "max")]
+                      for r in ev.comparison]), ""]
+    if ev.failures:
+        md += ["## Failed identifications", ""]
+        for k, v in ev.failures.items():
+            md += [f"- {k}: {len(v)} — e.g. {v[0]}"]
+        md += [""]
+    md += ["## Settings", "", "```json", json.dumps(settings, indent=2, default=float), "```", ""]
+    text = "\n".join(md)
+    (out / "report.md").write_text(text, encoding="utf-8")
+    (out / "report.html").write_text(_html(text, ev.dataset_name), encoding="utf-8")
+    return out
+
+
+def _html(md: str, title: str) -> str:
+    """A small Markdown → HTML rendering of what :func:`write_report` writes (tables, images, headings)."""
+    out = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
+           "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto}table{border-collapse:collapse}"
+           "td,th{border:1px solid #ccc;padding:2px 6px;font-size:90%}img{max-width:100%}</style></head><body>"]
+    lines = md.splitlines()
+    i = 0
+    in_code = False
+    while i < len(lines):
+        ln = lines[i]
+        if ln.startswith("```"):
+            out.append("</pre>" if in_code else "<pre>")
+            in_code = not in_code
+        elif in_code:
+            out.append(html.escape(ln))
+        elif ln.startswith("# "):
+            out.append(f"<h1>{html.escape(ln[2:])}</h1>")
+        elif ln.startswith("## "):
+            out.append(f"<h2>{html.escape(ln[3:])}</h2>")
+        elif ln.startswith("!["):
+            src = ln[ln.index("(") + 1:ln.rindex(")")]
+            out.append(f"<p><img src='{html.escape(src)}' alt='{html.escape(src)}'></p>")
+        elif ln.startswith("|"):
+            rows = []
+            while i < len(lines) and lines[i].startswith("|"):
+                rows.append(lines[i])
+                i += 1
+            out.append("<table>")
+            for j, r in enumerate(rows):
+                if j == 1:
+                    continue
+                cells = [c.strip() for c in r.strip("|").split("|")]
+                tag = "th" if j == 0 else "td"
+                out.append("<tr>" + "".join(f"<{tag}>{_inline(c)}</{tag}>" for c in cells) + "</tr>")
+            out.append("</table>")
+            continue
+        elif ln.startswith("- "):
+            out.append(f"<li>{_inline(ln[2:])}</li>")
+        elif ln.strip():
+            out.append(f"<p>{_inline(ln)}</p>")
+        i += 1
+    out.append("</body></html>")
+    return "\n".join(out)
+
+
+def _inline(text: str) -> str:
+    s = html.escape(text)
+    parts = s.split("**")
+    s = "".join(f"<b>{p}</b>" if k % 2 else p for k, p in enumerate(parts))
+    parts = s.split("`")
+    return "".join(f"<code>{p}</code>" if k % 2 else p for k, p in enumerate(parts))
+
+
+def plot_chain(result, path, title: str = "") -> Path:
+    """Figure of :func:`needlebend.experiments.evaluation.image_chain`: the frame at the sampled depth, the paths, the error.
+
+    Parameters
+    ----------
+    result : ChainResult
+    path : str or Path
+        .png, .svg or .pdf.
+    title : str
+
+    Returns
+    -------
+    Path
+    """
+    r = result
+    d = r.depth * 1e3
+    fig = plt.figure(figsize=(10.0, 5.2), dpi=110, layout="constrained")
+    gs = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.9), height_ratios=(2.2, 1.0))
+    ax_f = fig.add_subplot(gs[:, 0])
+    rows, cols = r.frame.shape
+    sx, sy = r.frame_spacing
+    ox, oy = r.frame_origin
+    extent = (ox * 1e3 - 0.5 * sx * 1e3, (ox + (cols - 0.5) * sx) * 1e3, (oy + (rows - 0.5) * sy) * 1e3, oy * 1e3 - 0.5 * sy * 1e3)
+    ax_f.imshow(r.frame, cmap="gray", extent=extent, vmin=0, vmax=255)
+    ax_f.plot([r.frame_truth[0] * 1e3], [r.frame_truth[1] * 1e3], "x", color="tab:green", ms=9, mew=2, label="true centre")
+    if np.isfinite(r.frame_tracked[0]):
+        ax_f.plot([r.frame_tracked[0] * 1e3], [r.frame_tracked[1] * 1e3], "+", color="tab:red", ms=11, mew=1.5, label="tracked")
+    ax_f.axvline(0.0, color="tab:orange", lw=0.8, ls=":", label="unbent axis")
+    ax_f.set_xlabel("lateral y (mm)")
+    ax_f.set_ylabel("z (mm)")
+    ax_f.set_title(f"transverse frame at {r.observation[0] * 1e3:g} mm", fontsize=9)
+    ax_f.legend(fontsize=7, loc="lower right")
+    ax = fig.add_subplot(gs[0, 1])
+    res = r.identification
+    if getattr(res, "family_k1", None) is not None:
+        lo, hi = res.tip_path_band(np.clip(r.depth, 0.0, None))
+        ax.fill_between(d, lo * 1e3, hi * 1e3, color="tab:blue", alpha=0.12, label="every (k0, k1) that fits the one frame")
+    ax.plot(d, r.truth * 1e3, color="k", lw=1.2, label="truth (simulator)")
+    ax.plot(d, r.tracked * 1e3, ".", ms=3, color="0.55", label="tracked in the frames")
+    ax.plot(d, r.predicted * 1e3, color="tab:blue", label=f"predicted: k0 = {res.k0:.4g}, k1 = {res.k1:.3g}")
+    ax.plot([r.observation[0] * 1e3], [r.observation[1] * 1e3], "o", color="tab:red", ms=7, label="frame used")
+    ax.set_ylabel("tip deflection (mm)")
+    ax.set_xlim(0, d.max())
+    top = np.nanmax(np.abs(np.concatenate([r.truth, r.predicted]))) * 1e3
+    ax.set_ylim(-0.1 * top, 1.6 * top)  # the band may run far above: its top is cut
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(title or f"insertion {r.insertion}: Q = {r.tip_load:.4g} N", fontsize=9)
+    ax_e = fig.add_subplot(gs[1, 1], sharex=ax)
+    ax_e.plot(d, r.error * 1e3, color="tab:purple", label="predicted − truth")
+    ax_e.plot(d, (r.tracked - r.truth) * 1e3, ".", ms=2, color="0.55", label="tracked − truth")
+    ax_e.axhline(0.0, color="0.7", lw=0.8)
+    ax_e.set_xlabel("insertion depth (mm)")
+    ax_e.set_ylabel("error (mm)")
+    ax_e.grid(alpha=0.3)
+    ax_e.legend(fontsize=7, loc="upper left")
+    out = Path(path)
+    fig.savefig(out)
+    plt.close(fig)
+    return out

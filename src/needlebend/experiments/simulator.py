@@ -1,0 +1,733 @@
+r"""Ground-truth insertion simulator: a geometrically exact rod in a cut-path foundation.
+
+This is the *reference* the evaluation measures the lumped estimator against,
+so it is built on a different and richer mechanical model (no inverse crime):
+the tissue is an elastic foundation that resists lateral *displacement* of the
+shaft away from the path the tip has cut, not a joint stiffness; the part of
+the needle outside the tissue bends; axial tip force and shaft friction load
+the needle in compression; nothing is lumped.
+
+Geometry
+--------
+Tissue frame: ``x`` along the insertion axis, 0 at the tissue surface, > 0 in
+the tissue; ``y`` lateral, positive along the transverse tip load Q. The
+needle base (the clamp) moves along the axis: at insertion depth ``d`` (the
+base travel since the tip touched the surface, as an insertion robot reports
+it) the clamp sits at (d − L, 0) with the needle tangent along +x. Shapes are
+reported like :class:`needlebend.Shape`: ``axial`` from the clamp along the
+unbent axis and ``lateral`` from it.
+
+The rod (planar Kirchhoff rod, inextensible, unshearable)
+----------------------------------------------------------
+With arc length s ∈ [0, L] from the clamp, tangent angle θ(s), bending moment
+m(s) and internal force n(s) = (n_x, n_y) (exerted on [0, s] by [s, L]):
+
+.. math::
+    x' = \cos\theta, \quad y' = \sin\theta, \quad EI\,\theta' = m,
+
+    m' = -(\cos\theta\, n_y - \sin\theta\, n_x), \quad n' = -f,
+
+    x(0) = d - L,\ y(0) = 0,\ \theta(0) = 0, \qquad m(L) = 0,\ n(L) = F_{tip}.      (R1)
+
+No small-angle approximation is made: without tissue this is the elastica,
+and the tests check it against Bisshopp & Drucker's large-deflection values.
+
+Loads
+-----
+* **Bevel tip force** (follower by default, i.e. fixed in the tip's frame):
+
+  .. math:: F_{tip} = Q\,(-\sin\theta_L, \cos\theta_L) - P\,(\cos\theta_L, \sin\theta_L),     (R2)
+
+  Q the transverse component, P the axial one (P = Q·tan β for bevel angle β,
+  seed 000 §V-C), both those of the layer the tip is in and ramped in over
+  the first ``engagement_depth`` of the insertion (∝ depth² at contact). ``tip_force="dead"`` keeps
+  the direction fixed, F = (−P, Q) (for the beam-column oracle).
+* **Cut-path elastic foundation** (Winkler springs, per unit length of shaft
+  in the tissue, x > 0):
+
+  .. math:: f_y = -k(x)\,\bigl(y - y_p(x)\bigr),                                  (R3)
+
+  where y_p(x) is the lateral position the tip had when it was at x (the path
+  it cut). The springs of the tissue cut during the current step anchor on the
+  path interpolated quadratically through the previous tip positions and the
+  current one. With
+  ``path_memory=False`` the springs anchor on the straight axis, y_p ≡ 0 (the
+  classic beam on an elastic foundation, for the Hetényi oracle).
+* **Friction**: f = −b(x)·(cos θ, sin θ) per unit length in the tissue, against
+  the needle's advance. It and P load the shaft in compression (the
+  beam-column effect is part of (R1): n enters the moment balance).
+
+Consequence of (R3): the shaft follows the tip. Away from the tip the springs
+hold the needle on its own path; near the tip, over the foundation's length
+1/β, β = (k/4EI)^{1/4}, the tip load pushes the needle off it, and the tip
+cuts a curved path. For a steady state in a uniform foundation (a long needle
+well inside, no compression) the tip sits on the path it cuts, and the
+boundary layer u = y − y_p satisfies EI u'''' + k u = 0 with u(0) = 0,
+EI(y_p'' + u'') = 0 and EI u''' = Q at the tip: the path is a circle of
+curvature
+
+.. math:: \kappa = \frac{Q}{EI\,\beta}.                                            (R4)
+
+(R4) is how the presets' foundation moduli are chosen (:mod:`needlebend.experiments.presets`).
+
+Discretization and solution
+---------------------------
+(R1) is discretized by the trapezoidal (box) rule, O(h²), on intervals of
+L/``n_elements`` refined ``tip_refinement`` times over the last ``tip_zone``
+of the needle, where the tip's boundary layer of length 1/β lives (defaults:
+190 intervals of 1 mm and 80 of 0.125 mm). The foundation integral over the interval that the tissue
+surface crosses uses the exact integral of the linear interpolant over the
+covered part (weights a², 2a − a² of the two nodes, a the covered fraction),
+so the solution is a continuous function of the depth. The unknowns
+(x, y, θ, m, n_x, n_y) at every node give a system with 8 sub- and 8
+super-diagonals, solved by Newton's method with :func:`scipy.linalg.solve_banded`;
+the covered fraction, the anchors of the newly cut tissue and k(x) are
+updated between Newton iterations (a fixed point that converges in 3–5
+iterations from the previous step's solution). The insertion advances in
+internal steps of ``step`` (the cut path is recorded at every step) and
+results are sampled at the requested depths.
+
+SI units throughout.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_banded
+
+from .._checks import check_in_range, check_nonnegative, check_positive
+from ..model.needle import Needle
+
+__all__ = [
+    "Insertion",
+    "Layer",
+    "SolverSettings",
+    "Tissue",
+    "simulate_insertion",
+    "steady_curvature",
+    "foundation_for_curvature",
+]
+
+_BAND = 8  # sub- and super-diagonals of the Newton matrix
+
+
+# ---------------------------------------------------------------------- tissue
+@dataclass(frozen=True)
+class Layer:
+    """One tissue layer, from ``start`` (m below the surface) to the next layer.
+
+    Parameters
+    ----------
+    start : float
+        Depth where the layer begins, m (the first layer starts at 0).
+    foundation_modulus : float
+        Winkler modulus k, N/m² (lateral force per unit shaft length per unit
+        lateral offset from the cut path), >= 0.
+    tip_load : float
+        Transverse component Q of the bevel tip force while the tip is in this
+        layer, N.
+    axial_tip_force : float
+        Axial component P of the tip force, N, >= 0 (compresses the needle).
+    friction : float
+        Axial shaft friction b per unit length of shaft in this layer, N/m, >= 0.
+    name : str
+    """
+
+    start: float
+    foundation_modulus: float
+    tip_load: float
+    axial_tip_force: float = 0.0
+    friction: float = 0.0
+    name: str = ""
+
+    def __post_init__(self):
+        check_nonnegative("start", self.start, "m")
+        check_nonnegative("foundation_modulus", self.foundation_modulus, "N/m²")
+        check_in_range("tip_load", self.tip_load, -1e3, 1e3, "N")
+        check_nonnegative("axial_tip_force", self.axial_tip_force, "N")
+        check_nonnegative("friction", self.friction, "N/m")
+
+
+@dataclass(frozen=True, eq=False)
+class Tissue:
+    """Layered tissue with an optional lateral-stiffness variation along the depth.
+
+    Parameters
+    ----------
+    layers : tuple of Layer
+        Sorted by ``start``; the first starts at 0 m.
+    transition : float
+        Width, m, over which k, b, Q and P blend from one layer to the next
+        (a smooth step; a physical interface is never perfectly sharp, and a
+        blend keeps the discretization error smooth).
+    modulus_grid, modulus_factor : ndarray, optional
+        A multiplicative factor on k, given on increasing depths (m): trial to
+        trial inhomogeneity (fat and muscle in biological tissue). Linear
+        interpolation, constant beyond the ends. Default 1 everywhere.
+    engagement_depth : float
+        Depth over which the tip force builds up after contact, m, > 0: the
+        bevel face enters the tissue progressively, so the cutting force grows
+        with the engaged face area, ∝ depth² at first; a smooth step
+        3t² − 2t³ (t = depth/engagement_depth) models it. Default 3.5 mm,
+        the bevel length 2·r_out/tan β of an 18 G needle with a 20° bevel.
+        (A force that rises faster than ∝ depth² makes the cut-path model
+        singular at contact: nothing yet holds the tip laterally.)
+    """
+
+    layers: tuple
+    transition: float = 1e-3
+    modulus_grid: np.ndarray | None = None
+    modulus_factor: np.ndarray | None = None
+    engagement_depth: float = 3.5e-3
+
+    def __post_init__(self):
+        layers = tuple(self.layers)
+        if not layers or not all(isinstance(ly, Layer) for ly in layers):
+            raise ValueError("layers must be a non-empty sequence of Layer")
+        if layers[0].start != 0.0:
+            raise ValueError(f"layers[0].start must be 0 m (got {layers[0].start:g})")
+        starts = [ly.start for ly in layers]
+        if any(b <= a for a, b in zip(starts, starts[1:])):
+            raise ValueError(f"layers must start at strictly increasing depths (got {starts})")
+        object.__setattr__(self, "layers", layers)
+        check_positive("transition", self.transition, "m")
+        check_positive("engagement_depth", self.engagement_depth, "m")
+        if (self.modulus_grid is None) != (self.modulus_factor is None):
+            raise ValueError("modulus_grid and modulus_factor must be given together")
+        if self.modulus_grid is not None:
+            g = np.asarray(self.modulus_grid, dtype=float)
+            f = np.asarray(self.modulus_factor, dtype=float)
+            if g.ndim != 1 or g.shape != f.shape or g.size < 2 or np.any(np.diff(g) <= 0):
+                raise ValueError("modulus_grid must be increasing and of the shape of modulus_factor (>= 2 values)")
+            if not (np.all(np.isfinite(f)) and np.all(f > 0)):
+                raise ValueError("modulus_factor must be finite and > 0")
+            object.__setattr__(self, "modulus_grid", g)
+            object.__setattr__(self, "modulus_factor", f)
+
+    @classmethod
+    def homogeneous(cls, foundation_modulus, tip_load, axial_tip_force=0.0, friction=0.0, **kwargs) -> Tissue:
+        """One-layer tissue."""
+        return cls((Layer(0.0, foundation_modulus, tip_load, axial_tip_force, friction),), **kwargs)
+
+    def _blend(self, x, attr: str):
+        """Layer property at depths x (m), smooth steps of width ``transition`` between layers."""
+        x = np.asarray(x, dtype=float)
+        val = np.full(x.shape, float(getattr(self.layers[0], attr)))
+        for prev, ly in zip(self.layers, self.layers[1:]):
+            t = np.clip((x - ly.start) / self.transition + 0.5, 0.0, 1.0)
+            w = t * t * (3.0 - 2.0 * t)  # C¹ smooth step centred on the interface
+            val = val + w * (float(getattr(ly, attr)) - float(getattr(prev, attr)))
+        return val
+
+    def foundation_modulus(self, x) -> np.ndarray:
+        """k(x), N/m², at depths x (m); the first layer's value above the surface."""
+        k = self._blend(x, "foundation_modulus")
+        if self.modulus_grid is not None:
+            k = k * np.interp(x, self.modulus_grid, self.modulus_factor)
+        return k
+
+    def friction(self, x) -> np.ndarray:
+        """b(x), N/m."""
+        return self._blend(x, "friction")
+
+    def tip_forces(self, x_tip: float) -> tuple[float, float]:
+        """(Q, P), N, with the tip at depth ``x_tip`` (m); 0 before contact."""
+        t = min(max(x_tip / self.engagement_depth, 0.0), 1.0)
+        ramp = t * t * (3.0 - 2.0 * t)
+        return (ramp * float(self._blend(x_tip, "tip_load")), ramp * float(self._blend(x_tip, "axial_tip_force")))
+
+
+# ---------------------------------------------------------------------- settings and result
+@dataclass(frozen=True)
+class SolverSettings:
+    """Discretization and solver settings of :func:`simulate_insertion`.
+
+    Parameters
+    ----------
+    n_elements : int
+        Intervals along the needle outside the tip zone (h = L/n_elements).
+    tip_zone : float
+        Length, m, next to the tip meshed ``tip_refinement`` times finer: the
+        tip's boundary layer of length 1/β (≥ 3 mm in the presets) lives there.
+    tip_refinement : int
+        Refinement factor of the tip zone (1: uniform mesh).
+    step : float
+        Largest internal insertion step, m; the cut path is recorded at every step.
+    first_step : float
+        First internal step after contact, m.
+    step_growth : float
+        Ratio of successive internal steps until ``step`` is reached (>= 1).
+    tolerance : float
+        Newton stops when the update of every angle is below this (rad) and
+        of every position below this times L; Newton converges quadratically,
+        so the error left is of the order of its square.
+    max_iterations : int
+        Per step; exceeding it raises :class:`RuntimeError`.
+    shape_points : int
+        Points per reported shape (resampled evenly in arc length).
+    """
+
+    n_elements: int = 200
+    tip_zone: float = 0.01
+    tip_refinement: int = 8
+    step: float = 1e-3
+    first_step: float = 0.05e-3
+    step_growth: float = 1.25
+    tolerance: float = 1e-8
+    max_iterations: int = 40
+    shape_points: int = 201
+
+    def __post_init__(self):
+        if not isinstance(self.n_elements, (int, np.integer)) or not 8 <= self.n_elements <= 100_000:
+            raise ValueError(f"n_elements must be an integer in [8, 100000] (got {self.n_elements!r})")
+        check_in_range("step", self.step, 0.0, 0.05, "m")
+        check_nonnegative("tip_zone", self.tip_zone, "m")
+        check_in_range("first_step", self.first_step, 0.0, self.step, "m")
+        check_in_range("step_growth", self.step_growth, 1.0, 10.0, closed_low=True)
+        if not isinstance(self.tip_refinement, (int, np.integer)) or not 1 <= self.tip_refinement <= 1000:
+            raise ValueError(f"tip_refinement must be an integer in [1, 1000] (got {self.tip_refinement!r})")
+        check_in_range("tolerance", self.tolerance, 0.0, 1e-3)
+        if not isinstance(self.max_iterations, (int, np.integer)) or self.max_iterations < 1:
+            raise ValueError(f"max_iterations must be an integer >= 1 (got {self.max_iterations!r})")
+        if not isinstance(self.shape_points, (int, np.integer)) or self.shape_points < 2:
+            raise ValueError(f"shape_points must be an integer >= 2 (got {self.shape_points!r})")
+
+
+@dataclass(frozen=True, eq=False)
+class Insertion:
+    """One simulated insertion, sampled at the requested depths. SI units.
+
+    Attributes
+    ----------
+    depth : ndarray, shape (m,)
+        Insertion depth d (base travel), m.
+    tip_axial, tip_lateral : ndarray, shape (m,)
+        Tip position from the clamp along and across the unbent axis, m; the
+        true tip deflection is ``tip_lateral``.
+    tip_angle : ndarray, shape (m,)
+        θ at the tip, rad.
+    shape_arc : ndarray, shape (p,)
+        Arc length from the clamp of the shape points, m.
+    shape_axial, shape_lateral : ndarray, shape (m, p)
+        Needle shape at each depth (clamp first), m.
+    base_axial_force : ndarray
+        Axial force at the clamp, N, positive against the insertion (P plus
+        friction): −n_x(0).
+    base_lateral_load : ndarray
+        Net lateral load on the needle, n_y(0), N, positive along +y.
+    base_moment : ndarray
+        Moment of all loads about the clamp, m(0) = EI θ'(0), N·m.
+    tip_load, axial_tip_force : ndarray
+        Q and P acting at each depth, N.
+    path_x, path_y : ndarray
+        The cut path: tip positions in the tissue frame at every internal step, m.
+    needle : Needle
+    tissue : Tissue
+    settings : SolverSettings
+    newton_iterations : int
+        Total Newton iterations over all internal steps.
+    """
+
+    depth: np.ndarray
+    tip_axial: np.ndarray
+    tip_lateral: np.ndarray
+    tip_angle: np.ndarray
+    shape_arc: np.ndarray
+    shape_axial: np.ndarray
+    shape_lateral: np.ndarray
+    base_axial_force: np.ndarray
+    base_lateral_load: np.ndarray
+    base_moment: np.ndarray
+    tip_load: np.ndarray
+    axial_tip_force: np.ndarray
+    path_x: np.ndarray
+    path_y: np.ndarray
+    needle: Needle
+    tissue: Tissue
+    settings: SolverSettings
+    newton_iterations: int = 0
+
+    @property
+    def tip_deflection(self) -> np.ndarray:
+        """True tip deflection, m (the lateral tip position)."""
+        return self.tip_lateral
+
+    def sensor_force(self) -> np.ndarray:
+        """Lateral force F_R at a base sensor, N, in seed 002's convention (eq. 2).
+
+        F_R = F_1 − F_2 is the net lateral load *against* the bending: −n_y(0).
+        """
+        return -self.base_lateral_load
+
+    def sensor_moment(self, offset: float = 0.0) -> np.ndarray:
+        """Moment M_R at a sensor origin ``offset`` (m) behind the clamp, N·m, seed 002 eq. (1).
+
+        M_R = −(m(0) + c·n_y(0)): the moment of the loads about the sensor
+        origin, with the sign of seed 002's balance.
+        """
+        return -(self.base_moment + float(offset) * self.base_lateral_load)
+
+    def shaft_lateral_at(self, tissue_depth: float) -> np.ndarray:
+        """Lateral shaft position where it crosses the plane x = ``tissue_depth`` (m), per depth.
+
+        What a transverse probe held fixed at that plane sees. NaN while the
+        tip has not reached the plane.
+        """
+        z = float(tissue_depth)
+        out = np.full(self.depth.shape, np.nan)
+        for j, d in enumerate(self.depth):
+            x = self.shape_axial[j] + (d - self.needle.length)  # tissue frame
+            if x[-1] >= z and x[0] <= z:
+                out[j] = float(np.interp(z, x, self.shape_lateral[j]))
+        return out
+
+
+# ---------------------------------------------------------------------- closed-form helpers
+def steady_curvature(tip_load: float, foundation_modulus: float, flexural_rigidity: float) -> float:
+    """Curvature κ = Q/(EI·β), 1/m, of the path cut in a uniform foundation (eq. R4).
+
+    β = (k/4EI)^{1/4}. Valid deep in the tissue, without axial compression.
+    """
+    beta = (check_positive("foundation_modulus", foundation_modulus, "N/m²") / (4.0 * flexural_rigidity)) ** 0.25
+    return float(tip_load) / (flexural_rigidity * beta)
+
+
+def foundation_for_curvature(tip_load: float, curvature: float, flexural_rigidity: float) -> float:
+    """Winkler modulus k, N/m², for which (R4) gives the path curvature ``curvature`` (1/m)."""
+    kappa = check_positive("curvature", curvature, "1/m")
+    beta = abs(float(tip_load)) / (flexural_rigidity * kappa)
+    return 4.0 * flexural_rigidity * beta**4
+
+
+# ---------------------------------------------------------------------- the solver
+def _step_grid(depths: np.ndarray, st: SolverSettings) -> np.ndarray:
+    """Internal insertion depths through every requested depth: ``first_step`` at contact,
+    growing by ``step_growth`` per step up to ``step``, each interval between requested
+    depths cut into equal steps. The first millimetres set the heading the tip keeps for
+    the rest of the insertion, so they are resolved finely."""
+    out = [0.0]
+    h = st.first_step
+    for target in depths:
+        while target - out[-1] > 1e-12:
+            n = max(1, math.ceil((target - out[-1]) / h - 1e-9))
+            nxt = out[-1] + (target - out[-1]) / n
+            out.append(float(target) if n == 1 else nxt)
+            h = min(h * st.step_growth, st.step)
+    return np.asarray(out)
+
+
+def _mesh(length: float, st: SolverSettings) -> np.ndarray:
+    """Arc-length nodes from the clamp: spacing L/n_elements, refined ``tip_refinement`` times
+    over the last ``tip_zone`` of the needle (where the foundation's boundary layer is)."""
+    h0 = length / st.n_elements
+    zone = min(st.tip_zone, length)
+    n_zone = int(math.ceil(zone / h0 * st.tip_refinement - 1e-9)) if zone > 0 else 0
+    n_rest = int(math.ceil((length - zone) / h0 - 1e-9))
+    rest = np.linspace(0.0, length - zone, n_rest + 1) if n_rest > 0 else np.array([0.0])
+    if n_zone == 0:
+        return rest
+    return np.concatenate([rest, np.linspace(length - zone, length, n_zone + 1)[1:]])
+
+
+class _Rod:
+    """Discrete rod (R1) on a uniform grid; Newton on the banded system."""
+
+    def __init__(self, needle: Needle, tissue: Tissue, settings: SolverSettings, tip_force: str, path_memory: bool):
+        self.L = needle.length
+        self.ei = needle.flexural_rigidity
+        self.tissue = tissue
+        self.st = settings
+        self.s = _mesh(self.L, settings)
+        self.N = self.s.size - 1
+        self.h = np.diff(self.s)
+        self.follower = tip_force == "follower"
+        self.path_memory = path_memory
+        n = self.N
+        i = np.arange(n)
+        r0 = 3 + 6 * i
+        lc, rc = 6 * i, 6 * (i + 1)  # first unknown of an interval's left and right node
+        X, Y, T, M, NX, NY = range(6)
+        # constant Jacobian entries (per step) and the ones that change with θ and n
+        const = [
+            (r0, lc + X), (r0, rc + X), (r0 + 1, lc + Y), (r0 + 1, rc + Y),
+            (r0 + 2, lc + T), (r0 + 2, rc + T), (r0 + 2, lc + M), (r0 + 2, rc + M),
+            (r0 + 3, lc + M), (r0 + 3, rc + M), (r0 + 4, lc + NX), (r0 + 4, rc + NX),
+            (r0 + 5, lc + NY), (r0 + 5, rc + NY), (r0 + 5, lc + Y), (r0 + 5, rc + Y),
+            (r0 + 5, lc + X), (r0 + 5, rc + X),
+        ]
+        var = [
+            (r0, lc + T), (r0, rc + T), (r0 + 1, lc + T), (r0 + 1, rc + T),
+            (r0 + 3, lc + T), (r0 + 3, rc + T), (r0 + 3, lc + NX), (r0 + 3, rc + NX),
+            (r0 + 3, lc + NY), (r0 + 3, rc + NY), (r0 + 4, lc + T), (r0 + 4, rc + T),
+            (r0 + 5, lc + T), (r0 + 5, rc + T),
+        ]
+        top = 6 * n
+        self.size = 6 * (n + 1)
+        self.const_rows = np.concatenate([a for a, _ in const] + [np.array([0, 1, 2, top + 3, top + 4, top + 5])])
+        self.const_cols = np.concatenate([b for _, b in const] + [np.array([0, 1, 2, top + M, top + NX, top + NY])])
+        self.var_rows = np.concatenate([a for a, _ in var] + [np.array([top + 4, top + 5])])
+        self.var_cols = np.concatenate([b for _, b in var] + [np.array([top + T, top + T])])
+        self.const_band = _BAND + self.const_rows - self.const_cols
+        self.var_band = _BAND + self.var_rows - self.var_cols
+        self.var_vals = np.empty(self.var_rows.size)
+
+    # -- foundation weights of each interval's two nodes
+    def _weights(self, x):
+        xl, xr = x[:-1], x[1:]
+        wl = (xl >= 0.0).astype(float)
+        wr = (xr >= 0.0).astype(float)
+        cross = (xl < 0.0) & (xr > 0.0)
+        if np.any(cross):
+            a = xr[cross] / (xr[cross] - xl[cross])
+            wl[cross] = a * a
+            wr[cross] = 2.0 * a - a * a
+        return wl, wr
+
+    def _anchor(self, x, path_x, path_y, x_tip):
+        """Anchors y_p = a + λ·y_tip at the nodes: (a, λ).
+
+        The recorded path is interpolated by three-point (quadratic) Lagrange
+        polynomials, O(Δ³) in the step Δ; the tissue cut in the current step
+        (x beyond the last recorded point) by the quadratic through the last
+        two recorded points and the current tip, whose lateral position y_tip
+        is an unknown (λ is its Lagrange weight). The springs near the tip are
+        stretched by well under a micrometre, so the path's interpolation
+        error matters: a chord (linear interpolation) costs several per cent
+        of the deflection at 1 mm steps, the quadratic a few tenths.
+        """
+        lam = np.zeros_like(x)
+        a = np.zeros_like(x)
+        if not self.path_memory:
+            return a, lam
+        last = path_x.size - 1
+        inside = x >= 0.0
+        new = inside & (x > path_x[-1]) & (x_tip > path_x[-1])
+        old = inside & ~new
+        if last == 0:
+            if np.any(new):
+                lam[new] = (x[new] - path_x[0]) / (x_tip - path_x[0])
+                a[new] = path_y[0] * (1.0 - lam[new])
+            return a, lam
+        if np.any(old):
+            xo = np.minimum(x[old], path_x[-1])
+            j = np.clip(np.searchsorted(path_x, xo) - 1, 0, last - 1)
+            if last >= 2:
+                j0 = np.clip(j - 1, 0, last - 2)
+                x0, x1, x2 = path_x[j0], path_x[j0 + 1], path_x[j0 + 2]
+                y0, y1, y2 = path_y[j0], path_y[j0 + 1], path_y[j0 + 2]
+                a[old] = (y0 * (xo - x1) * (xo - x2) / ((x0 - x1) * (x0 - x2))
+                          + y1 * (xo - x0) * (xo - x2) / ((x1 - x0) * (x1 - x2))
+                          + y2 * (xo - x0) * (xo - x1) / ((x2 - x0) * (x2 - x1)))
+            else:
+                a[old] = np.interp(xo, path_x, path_y)
+        if np.any(new):
+            xn = x[new]
+            x0, x1, x2 = path_x[-2], path_x[-1], x_tip
+            y0, y1 = path_y[-2], path_y[-1]
+            a[new] = (y0 * (xn - x1) * (xn - x2) / ((x0 - x1) * (x0 - x2))
+                      + y1 * (xn - x0) * (xn - x2) / ((x1 - x0) * (x1 - x2)))
+            lam[new] = (xn - x0) * (xn - x1) / ((x2 - x0) * (x2 - x1))
+        return a, lam
+
+    def solve(self, z, x_base, path_x, path_y, q, p):
+        """Newton from the guess ``z`` (shape (N+1, 6)) for the clamp at x_base, tip forces q, p.
+
+        The residual is exact at every iterate. The Jacobian's x-dependent parts (covered
+        fractions at the entry, k(x), b(x), the anchors' slope) are taken at the guess: the
+        nodes' x change within a step only by the change of foreshortening (µm), and the
+        iteration converges to the exact solution all the same. The anchors of the newly
+        cut tissue follow the tip through a rank-one term.
+        """
+        h, ei, n = self.h, self.ei, self.N
+        hh = 0.5 * h
+        tol = self.st.tolerance
+        path_x = np.asarray(path_x)
+        path_y = np.asarray(path_y)
+
+        def state(x):
+            """x-dependent quantities: covered fractions, k, b, anchors on the recorded path."""
+            xc = np.maximum(x, 0.0)
+            wl, wr = self._weights(x)
+            yp_old, lam = self._anchor(x, path_x, path_y, x[-1])
+            return wl, wr, self.tissue.foundation_modulus(xc), self.tissue.friction(xc), yp_old, lam
+
+        wl, wr, k, b, yp_old, lam = state(z[:, 0])
+        # slope of the anchors along x (the springs move with the nodes' x)
+        slope = np.zeros(n + 1)
+        if self.path_memory and path_x.size > 1:
+            seg = np.clip(np.searchsorted(path_x, z[:, 0]) - 1, 0, path_x.size - 2)
+            slope = (path_y[seg + 1] - path_y[seg]) / (path_x[seg + 1] - path_x[seg])
+            slope[z[:, 0] < 0.0] = 0.0
+        kl, kr = hh * wl * k[:-1], hh * wr * k[1:]  # lateral spring stiffness per interval end
+        bl, br = hh * wl * b[:-1], hh * wr * b[1:]
+        new = lam > 0.0
+        ab0 = np.zeros((2 * _BAND + 1, self.size))
+        ones = np.ones(n)
+        cvals = np.concatenate([
+            -ones, ones, -ones, ones, -ones, ones, -hh / ei, -hh / ei,
+            -ones, ones, -ones, ones, -ones, ones, -kl, -kr,
+            np.where(new[:-1], 0.0, kl * slope[:-1]), np.where(new[1:], 0.0, kr * slope[1:]), np.ones(6),
+        ])
+        ab0[self.const_band, self.const_cols] = cvals
+        # rank-one coupling of the lateral balances to y_tip through the new anchors (Sherman–Morrison)
+        u = np.zeros(self.size)
+        u[3 + 5 : 3 + 6 * n : 6] = kl * lam[:-1] + kr * lam[1:]
+        coupled = bool(np.any(new))
+        j_tip = 6 * n + 1
+        F = np.empty(self.size)
+        r = F[3:-3].reshape(n, 6)
+        vv = self.var_vals
+        for it in range(1, self.st.max_iterations + 1):
+            x, y, th, m, nx, ny = z.T
+            if it > 1:
+                wl, wr, k, b, yp_old, lam = state(x)
+                new = lam > 0.0
+            yp = yp_old + lam * y[-1]
+            c, s_ = np.cos(th), np.sin(th)
+            g = c * ny - s_ * nx
+            fy = -k * (y - yp) - b * s_
+            fx = -b * c
+            r[:, 0] = x[1:] - x[:-1] - hh * (c[:-1] + c[1:])
+            r[:, 1] = y[1:] - y[:-1] - hh * (s_[:-1] + s_[1:])
+            r[:, 2] = th[1:] - th[:-1] - hh * (m[:-1] + m[1:]) / ei
+            r[:, 3] = m[1:] - m[:-1] + hh * (g[:-1] + g[1:])
+            r[:, 4] = nx[1:] - nx[:-1] + hh * (wl * fx[:-1] + wr * fx[1:])
+            r[:, 5] = ny[1:] - ny[:-1] + hh * (wl * fy[:-1] + wr * fy[1:])
+            F[0:3] = (x[0] - x_base, y[0], th[0])
+            ct, st = c[-1], s_[-1]
+            if self.follower:
+                ftx, fty = -q * st - p * ct, q * ct - p * st
+                dfx, dfy = -q * ct + p * st, -q * st - p * ct
+            else:
+                ftx, fty, dfx, dfy = -p, q, 0.0, 0.0
+            F[-3:] = (m[-1], nx[-1] - ftx, ny[-1] - fty)
+            sl, sr, cl, cr = s_[:-1], s_[1:], c[:-1], c[1:]
+            parts = (
+                hh * sl, hh * sr, -hh * cl, -hh * cr,
+                hh * (-sl * ny[:-1] - cl * nx[:-1]), hh * (-sr * ny[1:] - cr * nx[1:]),
+                -hh * sl, -hh * sr, hh * cl, hh * cr,
+                bl * sl, br * sr, -bl * cl, -br * cr,
+            )
+            for j, part in enumerate(parts):
+                vv[j * n:(j + 1) * n] = part
+            vv[-2:] = (-dfx, -dfy)
+            ab = ab0.copy()
+            ab[self.var_band, self.var_cols] = vv
+            if coupled:
+                sol = solve_banded((_BAND, _BAND), ab, np.column_stack([-F, u]), overwrite_ab=True, check_finite=False)
+                dz = sol[:, 0] - sol[:, 1] * (sol[j_tip, 0] / (1.0 + sol[j_tip, 1]))
+            else:
+                dz = solve_banded((_BAND, _BAND), ab, -F, overwrite_ab=True, check_finite=False)
+            dz = dz.reshape(-1, 6)
+            z = z + dz
+            if np.max(np.abs(dz[:, 2])) < tol and np.max(np.abs(dz[:, :2])) < tol * self.L:
+                return z, it
+        raise RuntimeError(
+            f"insertion simulator: Newton did not converge in {self.st.max_iterations} iterations at clamp x = {x_base:.6g} m"
+        )
+
+
+def simulate_insertion(
+    needle: Needle,
+    tissue: Tissue,
+    depths,
+    *,
+    settings: SolverSettings | None = None,
+    tip_force: str = "follower",
+    path_memory: bool = True,
+) -> Insertion:
+    """Quasi-static insertion of ``needle`` into ``tissue`` (module docstring, eqs. R1–R3).
+
+    Parameters
+    ----------
+    needle : Needle
+    tissue : Tissue
+    depths : array_like
+        Insertion depths at which to report, m, increasing, in [0, L].
+    settings : SolverSettings, optional
+    tip_force : {"follower", "dead"}
+        Bevel force fixed in the tip's frame (R2), or of fixed direction.
+    path_memory : bool
+        True: springs anchor on the cut path (R3). False: on the straight axis.
+
+    Returns
+    -------
+    Insertion
+    """
+    st = settings or SolverSettings()
+    if tip_force not in ("follower", "dead"):
+        raise ValueError(f"tip_force must be 'follower' or 'dead' (got {tip_force!r})")
+    L = needle.length
+    dep = np.atleast_1d(np.asarray(depths, dtype=float))
+    if dep.ndim != 1 or dep.size == 0 or not np.all(np.isfinite(dep)):
+        raise ValueError("depths must be a non-empty 1-D array of finite depths in m")
+    if dep.min() < 0 or dep.max() > L:
+        raise ValueError(f"depths must be in [0, {L:g}] m, the needle length (got {dep.min():g} … {dep.max():g})")
+    if np.any(np.diff(dep) <= 0):
+        raise ValueError("depths must be strictly increasing")
+    rod = _Rod(needle, tissue, st, tip_force, path_memory)
+    grid = _step_grid(dep, st)
+    # straight needle with the tip at the surface
+    z = np.zeros((rod.N + 1, 6))
+    z[:, 0] = rod.s - L
+    path_x, path_y = [0.0], [0.0]
+    want = set(np.searchsorted(grid, dep - 1e-12).tolist())
+    out = {k: [] for k in ("ax", "lat", "ang", "sx", "sy", "fa", "fl", "mo", "q", "p")}
+    s_out = np.linspace(0.0, L, st.shape_points)
+    total_it = 0
+    prev_d = 0.0
+    q = p = 0.0
+    z_prev = None
+    for gi, d in enumerate(grid):
+        x_base = d - L
+        if gi > 0:
+            guess = z.copy()
+            guess[:, 0] += d - prev_d  # the clamp moves the needle forward
+            if z_prev is not None:  # and the shape changes much as it did in the last step
+                ratio = (d - prev_d) / (prev_d - grid[gi - 2])
+                guess += ratio * (z - z_prev - np.array([prev_d - grid[gi - 2], 0, 0, 0, 0, 0]))
+            # tip forces of the layer the tip reaches in this step (its previous depth plus the advance)
+            q, p = tissue.tip_forces(float(guess[-1, 0]))
+            z_new, it = rod.solve(guess, x_base, np.asarray(path_x), np.asarray(path_y), q, p)
+            z_prev, z = z, z_new
+            total_it += it
+            if z[-1, 0] > path_x[-1]:
+                path_x.append(float(z[-1, 0]))
+                path_y.append(float(z[-1, 1]))
+        prev_d = d
+        if gi in want:
+            x, y, th, m, nx, ny = z.T
+            out["ax"].append(x[-1] - x_base)
+            out["lat"].append(y[-1])
+            out["ang"].append(th[-1])
+            out["sx"].append(np.interp(s_out, rod.s, x - x_base))
+            out["sy"].append(np.interp(s_out, rod.s, y))
+            out["fa"].append(-nx[0])
+            out["fl"].append(ny[0])
+            out["mo"].append(m[0])
+            out["q"].append(q)
+            out["p"].append(p)
+    a = {k: np.asarray(v) for k, v in out.items()}
+    return Insertion(
+        depth=dep.copy(),
+        tip_axial=a["ax"],
+        tip_lateral=a["lat"],
+        tip_angle=a["ang"],
+        shape_arc=s_out,
+        shape_axial=a["sx"],
+        shape_lateral=a["sy"],
+        base_axial_force=a["fa"],
+        base_lateral_load=a["fl"],
+        base_moment=a["mo"],
+        tip_load=a["q"],
+        axial_tip_force=a["p"],
+        path_x=np.asarray(path_x),
+        path_y=np.asarray(path_y),
+        needle=needle,
+        tissue=tissue,
+        settings=st,
+        newton_iterations=total_it,
+    )

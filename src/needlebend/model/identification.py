@@ -1,0 +1,709 @@
+r"""Identification of the tissue parameters k0, k1 (seed 000, §IV, Algorithm 1).
+
+Given the tip load Q and observed tip deflections v_j at insertion depths d_j,
+find k0 (N·m^(1−k1)/rad) and k1 of eq. (11) and predict the tip path.
+
+Methods
+-------
+``"root"`` (k1 given, one observation)
+    The deflection falls strictly as k0 grows, from the no-tissue deflection
+    v(k0 = 0) down to 0. So k0 follows from one observation by a bracketed
+    root solve (Brent) on log k0: exact to solver tolerance. Observations
+    outside (0, v(k0 = 0)) cannot be reached by any k0 >= 0 and are refused.
+``"pattern-search"`` (the seed's Algorithm 1)
+    A generalized pattern search (GPS, positive basis 2N: poll ±each
+    coordinate, opportunistic; expand the mesh ×2 on success, contract ×0.5 on
+    failure) on x = (log10 k0, k1) within bounds, minimising eq. (14),
+    C = Σ_j |(v̂_j − |v_j|)/v̂_j|. Defaults follow MATLAB's ``psoptimset``:
+    initial mesh 1, mesh tolerance 1e-6, function tolerance 1e-6, at most
+    100·N iterations. Start: k1 = 1.5 and the k0 for which the tissue term at
+    the deepest observation equals the needle's joint stiffness (T = K).
+``"fixed-plane-least-squares"`` (:func:`identify_fixed_plane`)
+    A probe held at a fixed plane z_p sees the shaft, not the tip: the
+    observations are the shaft's lateral offsets at z_p for insertion depths
+    d >= z_p. The same trust-region least squares on (log k0, k1), with the
+    lumped model's shape interpolated at the plane as the prediction; started
+    like ``"least-squares"`` from the crossing observation (the shallowest,
+    where the tip is at the plane: a tip observation).
+``"least-squares"`` (several observations)
+    Trust-region least squares (:func:`scipy.optimize.least_squares`) on
+    (log k0, k1) of the residuals v̂_j − v_j (divided by the largest observed
+    deflection, so that the tolerances do not depend on its scale), started from the best
+    point of a coarse k1 grid (each k1 with its root-solved k0). Reports the
+    Jacobian's condition number and flags an ill-conditioned fit.
+
+One observation cannot determine two parameters
+-----------------------------------------------
+With k1 free, every k1 has exactly one k0 that reproduces a single
+observation, so the solutions form a curve k0(k1), all with zero residual.
+A pattern search stops at whichever point of that curve it meets first from
+its start; the answer depends on the start, not on the data. The result
+therefore also carries that curve (``family_k1``, ``family_k0``) and the band
+of tip paths it predicts (:meth:`Identification.tip_path_band`): the honest
+answer to "how sure is this prediction?". Give k1 (the seed notes it is
+constant for a tissue) or several observations to pin both down.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize, stats
+
+from .._checks import check_finite, check_in_range, check_positive
+from .lumped import K1_RANGE, LumpedModel, Shape
+
+__all__ = [
+    "Identification",
+    "identify",
+    "identify_fixed_plane",
+    "shaft_at_plane",
+    "reachable_deflection",
+    "pattern_search",
+    "PatternSearchResult",
+    "METHODS",
+]
+
+METHODS = ("auto", "root", "pattern-search", "least-squares")
+DEFAULT_K1_BOUNDS = (0.0, 4.0)
+_LOG10_K0_SPAN = 12.0  # pattern-search / least-squares search ±12 decades about the start
+_FAMILY_SIZE = 41
+
+
+@dataclass(frozen=True, eq=False)
+class Identification:
+    """Result of :func:`identify`.
+
+    Attributes
+    ----------
+    model : LumpedModel
+    tip_load : float
+        Q, N.
+    k0 : float
+        N·m^(1−k1)/rad.
+    k1 : float
+        Dimensionless.
+    observations : ndarray, shape (m, 2)
+        (depth, deflection) pairs, m.
+    residuals : ndarray, shape (m,)
+        Predicted minus observed deflection at each observation, m.
+    method : str
+        The method that ran.
+    iterations, evaluations : int
+        Solver iterations and model evaluations.
+    time_s : float
+        Wall-clock time of the identification, s.
+    converged : bool
+    ill_conditioned : bool
+        True when the data cannot determine the parameters fitted (one
+        observation with k1 free, or a least-squares Jacobian with condition
+        number above 1e8).
+    condition_number : float
+        Of the least-squares Jacobian in (log k0, k1); NaN otherwise.
+    family_k1, family_k0 : ndarray or None
+        For one observation with k1 free: the curve of (k0, k1) pairs that
+        reproduce the observation exactly.
+    k1_given : bool
+        True when k1 was given (only k0 was fitted).
+    """
+
+    model: LumpedModel
+    tip_load: float
+    k0: float
+    k1: float
+    observations: np.ndarray
+    residuals: np.ndarray
+    method: str
+    iterations: int
+    evaluations: int
+    time_s: float
+    converged: bool
+    ill_conditioned: bool = False
+    condition_number: float = math.nan
+    family_k1: np.ndarray | None = None
+    family_k0: np.ndarray | None = None
+    k1_given: bool = False
+
+    @property
+    def residual_rms(self) -> float:
+        """Root-mean-square residual, m."""
+        return float(np.sqrt(np.mean(self.residuals**2)))
+
+    def tip_path(self, depths) -> np.ndarray:
+        """Predicted tip deflection (m) at insertion depths ``depths`` (m)."""
+        return self.model.tip_deflection(depths, self.tip_load, self.k0, self.k1)
+
+    def shape(self, depth: float) -> Shape:
+        """Predicted needle shape at insertion depth ``depth`` (m)."""
+        return self.model.shape(depth, self.tip_load, self.k0, self.k1)
+
+    def tip_path_band(self, depths) -> tuple[np.ndarray, np.ndarray]:
+        """Lowest and highest tip deflection (m) over the parameter family.
+
+        Only for one observation with k1 free; every member of the family
+        reproduces the observation, so the band is what the data leave open.
+        """
+        if self.family_k1 is None:
+            raise ValueError("tip_path_band needs a one-observation identification with k1 free")
+        paths = np.array(
+            [self.model.tip_deflection(depths, self.tip_load, k0, k1) for k0, k1 in zip(self.family_k0, self.family_k1)]
+        )
+        return paths.min(axis=0), paths.max(axis=0)
+
+    def tip_path_interval(self, depths, deflection_sd: float, coverage: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+        """Interval of the predicted tip deflection (m) when each observed deflection has error SD ``deflection_sd``.
+
+        The observation errors are taken as independent and normal with SD
+        ``deflection_sd`` (m, > 0); ``coverage`` in (0, 1) is the probability
+        the interval holds the model's path at each depth.
+
+        - One observation, k1 given: exact. The fitted k0 is monotone in the
+          observed deflection and the path monotone in k0, so the interval is
+          the paths identified from the deflection ± z·SD (z the normal
+          quantile); beyond the reachable range the limits k0 = 0 and
+          k0 → ∞ (no deflection) are used.
+        - One observation, k1 free: the same for every member of the
+          parameter family, and the envelope: what the data leave open
+          (:meth:`tip_path_band`) widened by the measurement error.
+        - Several observations: the linearised (delta-method) interval,
+          path ± z·σ(d) with σ² = g(d)ᵀ C g(d), C = SD²·(JᵀJ)⁻¹, J and g
+          the derivatives of the observed and predicted deflections in
+          (log k0[, k1]). Infinite where the fit cannot determine the
+          parameters.
+
+        Returns
+        -------
+        low, high : ndarray
+            m, at ``depths``.
+        """
+        if self.method.startswith("fixed-plane"):
+            raise ValueError("tip_path_interval needs tip observations (this fit is from shaft offsets at a fixed plane)")
+        sd = check_positive("deflection_sd", deflection_sd, "m")
+        p = check_in_range("coverage", coverage, 0.0, 1.0)
+        if p >= 1.0:
+            raise ValueError(f"coverage must be in (0, 1) (got {coverage!r})")
+        z = float(stats.norm.ppf(0.5 * (1.0 + p)))
+        d = np.atleast_1d(np.asarray(depths, dtype=float))
+        if len(self.observations) == 1:
+            if not self.k1_given and self.family_k1 is None:  # k1 fitted to one number, no family: undetermined
+                inf = np.full(np.shape(depths), np.inf)
+                return -inf, inf
+            k1s = [self.k1] if self.family_k1 is None else list(self.family_k1) + [self.k1]
+            depth, defl = self.observations[0]
+            paths = [self._path_from(d, depth, defl + dz * z * sd, k1) for k1 in k1s for dz in (-1.0, 1.0)]
+            if self.family_k1 is not None:
+                paths.append(self.tip_path(d))
+            paths = np.array(paths)
+            return paths.min(axis=0).reshape(np.shape(depths)), paths.max(axis=0).reshape(np.shape(depths))
+        centre = self.tip_path(d)
+        half = z * sd * self._linear_sd_factor(d)
+        return (centre - half).reshape(np.shape(depths)), (centre + half).reshape(np.shape(depths))
+
+    def _path_from(self, d, depth, defl, k1) -> np.ndarray:
+        """Path (m) identified from one (depth, deflection) for ``k1``; the reachable limits beyond its range."""
+        q = self.tip_load
+        along = defl * math.copysign(1.0, q)
+        if along <= 0.0:  # no deflection: k0 -> infinity, the needle stays on its axis
+            return np.zeros_like(d)
+        if along >= abs(reachable_deflection(self.model, q, depth)):
+            return self.model.tip_deflection(d, q, 0.0, k1)
+        return self.model.tip_deflection(d, q, _root_k0(self.model, q, depth, defl, k1)[0], k1)
+
+    def _linear_sd_factor(self, d) -> np.ndarray:
+        """sqrt(g(d)ᵀ (JᵀJ)⁻¹ g(d)): the path's SD per unit observation SD (delta method)."""
+        fitted = [math.log(max(self.k0, 1e-300))] + ([] if self.k1_given else [self.k1])
+
+        def predict(x, depths):
+            k1 = self.k1 if self.k1_given else x[1]
+            return self.model.tip_deflection(depths, self.tip_load, math.exp(x[0]), k1)
+
+        def jacobian(depths):
+            cols = []
+            for i in range(len(fitted)):
+                step = 1e-6 * max(1.0, abs(fitted[i]))
+                up, down = list(fitted), list(fitted)
+                up[i] += step
+                down[i] -= step
+                cols.append((predict(up, depths) - predict(down, depths)) / (2.0 * step))
+            return np.column_stack(cols)
+
+        jac = jacobian(self.observations[:, 0])
+        grad = jacobian(d)
+        try:
+            cov = np.linalg.inv(jac.T @ jac)
+        except np.linalg.LinAlgError:
+            return np.full(d.shape, np.inf)
+        var = np.einsum("ij,jk,ik->i", grad, cov, grad)
+        if self.ill_conditioned or not np.all(np.isfinite(var)):
+            return np.full(d.shape, np.inf)
+        return np.sqrt(np.maximum(var, 0.0))
+
+
+@dataclass(frozen=True)
+class PatternSearchResult:
+    """Result of :func:`pattern_search`."""
+
+    x: np.ndarray
+    fun: float
+    iterations: int
+    evaluations: int
+    mesh_size: float
+    converged: bool
+    message: str
+
+
+def pattern_search(
+    fun,
+    x0,
+    lower,
+    upper,
+    scale=None,
+    initial_mesh: float = 1.0,
+    mesh_tol: float = 1e-6,
+    fun_tol: float = 1e-6,
+    max_iter: int | None = None,
+    max_evals: int | None = None,
+    target: float = 0.0,
+) -> PatternSearchResult:
+    """Generalized pattern search with the 2N positive basis (bounded).
+
+    Each iteration polls x ± Δ·scale_i·e_i in the order +e_1 … +e_N, −e_1 …
+    −e_N, stopping at the first point that lowers ``fun`` (opportunistic
+    poll). A successful poll moves there and doubles Δ; a failed one halves Δ.
+    Trial points outside [lower, upper] are projected onto the bounds.
+
+    Stops when Δ < ``mesh_tol``, when a successful step improves ``fun`` by
+    less than ``fun_tol``·(1 + |fun|) while Δ < ``mesh_tol``, when ``fun`` <= ``target``,
+    or at ``max_iter`` / ``max_evals`` (100·N and 2000·N by default).
+
+    Parameters
+    ----------
+    fun : callable
+        Objective, ``fun(x) -> float``.
+    x0, lower, upper, scale : array_like, shape (N,)
+        Start, bounds and per-coordinate mesh scale (default 1).
+    """
+    x = np.clip(np.asarray(x0, dtype=float), lower, upper)
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    nvar = x.size
+    scale = np.ones(nvar) if scale is None else np.asarray(scale, float)
+    max_iter = 100 * nvar if max_iter is None else max_iter
+    max_evals = 2000 * nvar if max_evals is None else max_evals
+    directions = np.vstack([np.eye(nvar), -np.eye(nvar)])
+    f = fun(x)
+    evals, mesh, message, converged = 1, initial_mesh, "maximum iterations reached", False
+    it = 0
+    for it in range(1, max_iter + 1):
+        if f <= target:
+            message, converged = "objective reached its target", True
+            break
+        improved = False
+        for direction in directions:
+            trial = np.clip(x + mesh * scale * direction, lower, upper)
+            if np.array_equal(trial, x):
+                continue
+            f_trial = fun(trial)
+            evals += 1
+            if f_trial < f:
+                gain = f - f_trial
+                x, f, improved = trial, f_trial, True
+                break
+            if evals >= max_evals:
+                break
+        if evals >= max_evals:
+            message = "maximum function evaluations reached"
+            break
+        if improved:
+            if mesh < mesh_tol and gain < fun_tol * (1.0 + abs(f)):
+                message, converged = "change in objective below tolerance", True
+                break
+            mesh *= 2.0
+        else:
+            mesh *= 0.5
+            if mesh < mesh_tol:
+                message, converged = "mesh size below tolerance", True
+                break
+    return PatternSearchResult(x, float(f), it, evals, mesh, converged, message)
+
+
+def reachable_deflection(model: LumpedModel, tip_load: float, depth: float) -> float:
+    """Largest tip deflection any k0 >= 0 can give at ``depth`` (m): the k0 = 0 value, m.
+
+    Every deflection strictly between 0 and this value is reached by exactly
+    one k0 for each k1.
+    """
+    return model.tip_deflection(depth, tip_load, 0.0, 1.0)
+
+
+def identify(
+    model: LumpedModel,
+    tip_load: float,
+    observations,
+    k1: float | None = None,
+    method: str = "auto",
+    k1_bounds: tuple[float, float] = DEFAULT_K1_BOUNDS,
+) -> Identification:
+    """Identify the tissue parameters from observed tip deflections.
+
+    Parameters
+    ----------
+    model : LumpedModel
+    tip_load : float
+        Transverse tip load Q, N (seed 000 §V-C), != 0.
+    observations : sequence of (depth, deflection)
+        Insertion depths (m, in (0, L]) and observed tip deflections (m, with
+        the sign of Q: positive along the load).
+    k1 : float, optional
+        Known tissue exponent (e.g. from an earlier insertion in the same
+        tissue). Only k0 is fitted when given.
+    method : {"auto", "root", "pattern-search", "least-squares"}
+        ``"auto"``: ``"root"`` for one observation with k1 given,
+        ``"pattern-search"`` for one observation with k1 free (the seed's
+        method, plus the parameter family), ``"least-squares"`` otherwise.
+    k1_bounds : (float, float)
+        Search range of k1 for the free-k1 methods and the family.
+
+    Returns
+    -------
+    Identification
+    """
+    started = time.perf_counter()
+    q = check_finite("tip_load", tip_load)
+    if q == 0.0:
+        raise ValueError("tip_load must be non-zero (got 0)")
+    obs = _check_observations(model, q, observations)
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {list(METHODS)} (got {method!r})")
+    lo = check_in_range("k1_bounds[0]", k1_bounds[0], *K1_RANGE, closed_low=True)
+    hi = check_in_range("k1_bounds[1]", k1_bounds[1], *K1_RANGE, closed_low=True)
+    if not lo < hi:
+        raise ValueError(f"k1_bounds must be increasing (got {k1_bounds!r})")
+    if k1 is not None:
+        k1 = check_in_range("k1", k1, *K1_RANGE, closed_low=True)
+    if method == "auto":
+        if len(obs) == 1:
+            method = "root" if k1 is not None else "pattern-search"
+        else:
+            method = "least-squares"
+    if method == "root":
+        if len(obs) != 1 or k1 is None:
+            raise ValueError("method 'root' needs exactly one observation and a given k1")
+        return _identify_root(model, q, obs, k1, started)
+    if method == "pattern-search":
+        return _identify_pattern_search(model, q, obs, k1, (lo, hi), started)
+    return _identify_least_squares(model, q, obs, k1, (lo, hi), started)
+
+
+# ---------------------------------------------------------------------- helpers
+def _as_pairs(observations, pair: str) -> np.ndarray:
+    """``observations`` as an (m, 2) float array, or a one-line error naming the ``pair`` layout."""
+    try:
+        obs = np.asarray(observations, dtype=float).reshape(-1, 2)
+    except (TypeError, ValueError):
+        raise ValueError(f"observations must be a sequence of {pair} pairs") from None
+    if len(obs) == 0:
+        raise ValueError(f"observations must hold at least one {pair} pair")
+    return obs
+
+
+def _check_observations(model: LumpedModel, q: float, observations) -> np.ndarray:
+    obs = _as_pairs(observations, "(depth_m, deflection_m)")
+    length = model.needle.length
+    for j, (depth, defl) in enumerate(obs):
+        if not (math.isfinite(depth) and 0.0 < depth <= length):
+            raise ValueError(f"observation {j + 1}: depth must be in (0, {length:g}] m (got {depth!r})")
+        if not math.isfinite(defl):
+            raise ValueError(f"observation {j + 1}: deflection must be finite (got {defl!r})")
+        reach = model.depth_evaluator(depth, 1.0).raw(q, 0.0)
+        if not 0.0 < defl / math.copysign(1.0, q) < abs(reach):
+            raise ValueError(
+                f"observation {j + 1}: deflection at depth {depth:g} m must be in (0, {abs(reach):g}) m "
+                f"along the tip load, the range any k0 >= 0 can reach (got {defl:g})"
+            )
+    return obs
+
+
+def _k0_start(model: LumpedModel, depth: float, k1: float) -> float:
+    """k0 for which the tissue term at the entry point equals the joint stiffness."""
+    return model.joint_stiffness / depth**k1
+
+
+def _root_k0(model: LumpedModel, q: float, depth: float, defl: float, k1: float):
+    """k0 reproducing one observation for a given k1; (k0, evaluations, iterations)."""
+    raw = model.depth_evaluator(depth, k1).raw
+    evals = 0
+
+    def gap(log_k0):
+        nonlocal evals
+        evals += 1
+        return (raw(q, math.exp(log_k0)) - defl) / defl
+
+    u0 = math.log(_k0_start(model, depth, k1))
+    lo, hi = u0 - 2.3, u0 + 2.3
+    g_lo, g_hi = gap(lo), gap(hi)
+    step = 4.6
+    while g_lo < 0.0:  # deflection too small: less tissue
+        hi, g_hi = lo, g_lo
+        lo -= step
+        step *= 2.0
+        if lo < -745.0:  # exp underflows: the root is k0 ~ 0
+            return 0.0, evals, 0
+        g_lo = gap(lo)
+    step = 4.6
+    while g_hi > 0.0:  # deflection too large: more tissue
+        lo, g_lo = hi, g_hi
+        hi += step
+        step *= 2.0
+        if hi > 709.0:
+            raise ValueError(f"no finite k0 reproduces deflection {defl:g} m at depth {depth:g} m")
+        g_hi = gap(hi)
+    u, info = optimize.brentq(gap, lo, hi, xtol=1e-12, rtol=4 * np.finfo(float).eps, full_output=True)
+    return math.exp(u), evals, info.iterations
+
+
+def _residuals(model, q, obs, k0, k1) -> np.ndarray:
+    return model.tip_deflection(obs[:, 0], q, k0, k1) - obs[:, 1]
+
+
+def _family(model, q, depth, defl, k1_bounds):
+    k1s = np.linspace(k1_bounds[0], k1_bounds[1], _FAMILY_SIZE)
+    k0s = np.array([_root_k0(model, q, depth, defl, k1)[0] for k1 in k1s])
+    return k1s, k0s
+
+
+def _identify_root(model, q, obs, k1, started) -> Identification:
+    depth, defl = obs[0]
+    k0, evals, iters = _root_k0(model, q, depth, defl, k1)
+    res = np.array([model.depth_evaluator(depth, k1).raw(q, k0) - defl])
+    return Identification(
+        model, q, k0, k1, obs, res, "root", iters, evals, time.perf_counter() - started, True, k1_given=True
+    )
+
+
+def _identify_pattern_search(model, q, obs, k1, k1_bounds, started) -> Identification:
+    deepest = obs[np.argmax(obs[:, 0]), 0]
+    evaluators: dict[float, list] = {}
+
+    def predicted(k0, k1_):
+        evs = evaluators.get(k1_)
+        if evs is None:
+            evs = evaluators[k1_] = [model.depth_evaluator(d, k1_).raw for d in obs[:, 0]]
+        return [ev(q, k0) for ev in evs]
+
+    observed = np.abs(obs[:, 1]).tolist()
+
+    def cost(x):  # eq. (14), summed over observations; |v̂| so that Q < 0 works alike
+        k0, k1_ = 10.0 ** x[0], (x[1] if k1 is None else k1)
+        return sum(abs((abs(v) - o) / v) for v, o in zip(predicted(k0, k1_), observed))
+
+    k1_start = min(max(1.5, k1_bounds[0]), k1_bounds[1]) if k1 is None else k1
+    log_k0 = math.log10(_k0_start(model, deepest, k1_start))
+    if k1 is None:
+        x0 = [log_k0, k1_start]
+        lower = [log_k0 - _LOG10_K0_SPAN, k1_bounds[0]]
+        upper = [log_k0 + _LOG10_K0_SPAN, k1_bounds[1]]
+        scale = [1.0, 0.25]
+    else:
+        x0, lower, upper, scale = [log_k0], [log_k0 - _LOG10_K0_SPAN], [log_k0 + _LOG10_K0_SPAN], [1.0]
+    ps = pattern_search(cost, x0, lower, upper, scale=scale)
+    k0_hat = 10.0 ** ps.x[0]
+    k1_hat = float(ps.x[1]) if k1 is None else k1
+    res = _residuals(model, q, obs, k0_hat, k1_hat)
+    family_k1 = family_k0 = None
+    if k1 is None and len(obs) == 1:
+        family_k1, family_k0 = _family(model, q, obs[0, 0], obs[0, 1], k1_bounds)
+    return Identification(
+        model, q, k0_hat, k1_hat, obs, res, "pattern-search", ps.iterations, ps.evaluations,
+        time.perf_counter() - started, ps.converged,
+        ill_conditioned=(k1 is None and len(np.unique(obs[:, 0])) < 2),
+        family_k1=family_k1, family_k0=family_k0, k1_given=k1 is not None,
+    )
+
+
+def _identify_least_squares(model, q, obs, k1, k1_bounds, started) -> Identification:
+    deepest = np.argmax(obs[:, 0])
+    d_ref, v_ref = obs[deepest]
+    evals = 0
+
+    scale = float(np.max(np.abs(obs[:, 1])))  # ordinary least squares, made scale-free for the tolerances
+
+    def residual(x):
+        nonlocal evals
+        evals += 1
+        k1_ = x[1] if k1 is None else k1
+        return _residuals(model, q, obs, math.exp(x[0]), k1_) / scale
+
+    # start: best of a coarse k1 grid, each with the k0 that fits the deepest observation
+    grid = np.linspace(k1_bounds[0], k1_bounds[1], 9) if k1 is None else np.array([k1])
+    starts = []
+    for k1_ in grid:
+        k0_, n_ev, _ = _root_k0(model, q, d_ref, v_ref, k1_)
+        evals += n_ev
+        k0_ = max(k0_, 1e-300)
+        starts.append((np.sum(_residuals(model, q, obs, k0_, k1_) ** 2), math.log(k0_), k1_))
+    _, u0, k1_0 = min(starts)
+    k0_hat, k1_hat, sol, cond, ill = _fit_log_k0_k1(residual, u0, k1_0, k1, k1_bounds, obs[:, 0])
+    return Identification(
+        model, q, k0_hat, k1_hat, obs, _residuals(model, q, obs, k0_hat, k1_hat), "least-squares", int(sol.nfev), evals,
+        time.perf_counter() - started, bool(sol.success), ill_conditioned=ill, condition_number=cond,
+        k1_given=k1 is not None,
+    )
+
+
+def _fit_log_k0_k1(residual, u0, k1_0, k1, k1_bounds, depths):
+    """Trust-region least squares on (log k0[, k1]) from a start; the conditioning verdict.
+
+    Returns k0, k1, the scipy result, the Jacobian's condition number and
+    whether the fit is ill-conditioned (condition > 1e8, or fewer distinct
+    depths than fitted parameters).
+    """
+    span = _LOG10_K0_SPAN * math.log(10.0)
+    if k1 is None:
+        x0, lb, ub = [u0, k1_0], [u0 - span, k1_bounds[0]], [u0 + span, k1_bounds[1]]
+    else:
+        x0, lb, ub = [u0], [u0 - span], [u0 + span]
+    x0 = np.clip(x0, np.nextafter(lb, np.inf), np.nextafter(ub, -np.inf))
+    sol = optimize.least_squares(residual, x0, bounds=(lb, ub), x_scale=1.0, xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    k0_hat = math.exp(sol.x[0])
+    k1_hat = float(sol.x[1]) if k1 is None else k1
+    n_params = 2 if k1 is None else 1
+    sv = np.linalg.svd(sol.jac, compute_uv=False)
+    cond = float(sv[0] / sv[-1]) if len(sv) == n_params and sv[-1] > 0 else math.inf
+    ill = cond > 1e8 or len(np.unique(depths)) < n_params
+    return k0_hat, k1_hat, sol, cond, ill
+
+
+# ---------------------------------------------------------------------- fixed plane
+def shaft_at_plane(model: LumpedModel, tip_load: float, k0: float, k1: float, depths, plane_depth: float) -> np.ndarray:
+    """Lateral shaft offset (m) at tissue depth ``plane_depth`` (m) for each insertion depth in ``depths`` (m).
+
+    What a transverse probe held at that plane sees: the model's shape at
+    insertion depth d, interpolated at axial position L − d + ``plane_depth``
+    (the surface is at axial L − d). At d = ``plane_depth`` it is the tip
+    deflection. Depths shallower than the plane give NaN (nothing to see).
+    """
+    length = model.needle.length
+    d = np.atleast_1d(np.asarray(depths, dtype=float))
+    out = np.full(d.shape, np.nan)
+    for j, dj in enumerate(d):
+        if dj < plane_depth:
+            continue
+        sh = model.shape(float(dj), tip_load, k0, k1)
+        out[j] = np.interp(length - dj + plane_depth, sh.axial, sh.lateral)
+    return out
+
+
+def _check_plane_observations(model: LumpedModel, plane: float, observations) -> np.ndarray:
+    obs = _as_pairs(observations, "(insertion_depth_m, shaft_offset_m)")
+    length = model.needle.length
+    for j, (depth, off) in enumerate(obs):
+        if not (math.isfinite(depth) and plane - 1e-12 <= depth <= length):
+            raise ValueError(
+                f"observation {j + 1}: insertion depth must be in [plane_depth, {length:g}] = "
+                f"[{plane:g}, {length:g}] m, the tip must have reached the plane (got {depth!r})"
+            )
+        if not math.isfinite(off):
+            raise ValueError(f"observation {j + 1}: shaft offset must be finite (got {off!r})")
+    obs[:, 0] = np.maximum(obs[:, 0], plane)
+    return obs
+
+
+def identify_fixed_plane(
+    model: LumpedModel,
+    tip_load: float,
+    plane_depth: float,
+    observations,
+    k1: float | None = None,
+    k1_bounds: tuple[float, float] = DEFAULT_K1_BOUNDS,
+    start: tuple[float, float] | None = None,
+) -> Identification:
+    """Identify the tissue parameters from a probe held at a fixed plane.
+
+    Parameters
+    ----------
+    model : LumpedModel
+    tip_load : float
+        Transverse tip load Q, N, != 0.
+    plane_depth : float
+        Depth of the probe's plane below the tissue surface, m, in (0, L).
+    observations : sequence of (insertion_depth, shaft_offset)
+        Insertion depths (m, in [plane_depth, L]) and the shaft's lateral
+        offset seen in the plane (m, with the sign of Q). The shallowest
+        observation should be the crossing (depth ≈ plane_depth, the tip in
+        the plane): it starts the fit.
+    k1 : float, optional
+        Known tissue exponent; only k0 is fitted when given.
+    k1_bounds : (float, float)
+        Search range of k1 when it is fitted.
+    start : (k0, k1), optional
+        Start point (e.g. the previous fit); default: the k1 grid with each
+        k0 root-solved on the crossing observation, as ``"least-squares"``.
+
+    Returns
+    -------
+    Identification
+        ``observations`` are the (insertion depth, shaft offset) pairs and
+        ``residuals`` the predicted minus observed shaft offsets;
+        ``method="fixed-plane-least-squares"``. :meth:`Identification.tip_path`
+        predicts the tip as usual.
+    """
+    started = time.perf_counter()
+    q = check_finite("tip_load", tip_load)
+    if q == 0.0:
+        raise ValueError("tip_load must be non-zero (got 0)")
+    length = model.needle.length
+    plane = check_finite("plane_depth", plane_depth)
+    if not 0.0 < plane < length:
+        raise ValueError(f"plane_depth must be in (0, {length:g}) m, inside the needle's reach (got {plane_depth!r})")
+    obs = _check_plane_observations(model, plane, observations)
+    lo = check_in_range("k1_bounds[0]", k1_bounds[0], *K1_RANGE, closed_low=True)
+    hi = check_in_range("k1_bounds[1]", k1_bounds[1], *K1_RANGE, closed_low=True)
+    if not lo < hi:
+        raise ValueError(f"k1_bounds must be increasing (got {k1_bounds!r})")
+    if k1 is not None:
+        k1 = check_in_range("k1", k1, *K1_RANGE, closed_low=True)
+    evals = 0
+    scale = max(float(np.max(np.abs(obs[:, 1]))), 1e-9)
+
+    def predicted(k0, k1_):
+        nonlocal evals
+        evals += 1
+        return shaft_at_plane(model, q, k0, k1_, obs[:, 0], plane)
+
+    def residual(x):
+        k1_ = x[1] if k1 is None else k1
+        return (predicted(math.exp(x[0]), k1_) - obs[:, 1]) / scale
+
+    if start is not None:
+        k0_s = check_finite("start[0]", start[0])
+        k1_s = check_finite("start[1]", start[1]) if k1 is None else k1
+        if not k0_s > 0:
+            raise ValueError(f"start[0] (k0) must be > 0 (got {start[0]!r})")
+        u0, k1_0 = math.log(k0_s), min(max(k1_s, lo), hi)
+    else:
+        # the crossing observation is a tip observation at the plane: root-solve k0 on it for each k1 of a grid
+        d_c, v_c = obs[np.argmin(obs[:, 0])]
+        reach = model.depth_evaluator(plane, 1.0).raw(q, 0.0)
+        usable = 0.0 < v_c / math.copysign(1.0, q) < abs(reach)
+        grid = np.linspace(lo, hi, 9) if k1 is None else np.array([k1])
+        starts = []
+        for k1_ in grid:
+            if usable:
+                k0_, n_ev, _ = _root_k0(model, q, plane, v_c, k1_)
+                evals += n_ev
+            else:  # noise put the crossing out of reach: the seed's start (tissue term = joint stiffness)
+                k0_ = _k0_start(model, plane, k1_)
+            k0_ = max(k0_, 1e-300)
+            sse = float(np.sum(((predicted(k0_, k1_) - obs[:, 1]) / scale) ** 2))
+            starts.append((sse, math.log(k0_), k1_))
+        _, u0, k1_0 = min(starts)
+    k0_hat, k1_hat, sol, cond, ill = _fit_log_k0_k1(residual, u0, k1_0, k1, (lo, hi), obs[:, 0])
+    res = predicted(k0_hat, k1_hat) - obs[:, 1]
+    return Identification(
+        model, q, k0_hat, k1_hat, obs, res, "fixed-plane-least-squares", int(sol.nfev), evals,
+        time.perf_counter() - started, bool(sol.success), ill_conditioned=ill, condition_number=cond,
+        k1_given=k1 is not None,
+    )

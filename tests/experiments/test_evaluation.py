@@ -1,0 +1,227 @@
+"""Evaluation protocol: metrics against hand-computed values, exact recovery, a small end-to-end run."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from needlebend import LumpedModel, Needle
+from needlebend.experiments import dataset
+from needlebend.experiments.evaluation import EvaluationSettings, errors_of_path, evaluate, measurement_errors, min_depth_below, reference_of
+from needlebend.experiments.simulate import simulate_experiment
+from needlebend.experiments.report import REPORT_FILES, write_report
+
+NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
+
+
+# ---------------------------------------------------------------------- metrics by hand
+def test_errors_of_path_by_hand():
+    pred = [0.0, 1.0, 2.0, 4.0]
+    ref = [0.0, 1.5, 1.0, 4.5]
+    depth = [0.0, 1.0, 2.0, 3.0]
+    e = errors_of_path(pred, ref, depth, 3.0, split=1.5)
+    assert e.max == pytest.approx(1.0)
+    assert e.mean == pytest.approx(2.0 / 3.0)
+    assert e.end == pytest.approx(0.5)
+    assert e.past_mean == pytest.approx(0.5)
+    assert e.future_mean == pytest.approx(0.75)
+    # a missing reference frame is left out; frames past the final depth too
+    e = errors_of_path(pred + [9.0], [0.0, 1.5, np.nan, 4.5, 0.0], depth + [4.0], 3.0)
+    assert (e.max, e.mean, e.end) == pytest.approx((0.5, 0.5, 0.5))
+    assert math.isnan(errors_of_path([1.0], [np.nan], [1.0], 2.0).max)
+    with pytest.raises(ValueError, match="one shape"):
+        errors_of_path([1.0, 2.0], [1.0], [1.0], 1.0)
+
+
+def test_min_depth_below_by_hand():
+    d = [30, 35, 40, 45, 50]
+    assert min_depth_below(d, [3, 1.5, 2.5, 1.9, 1.2], 2.0) == 45
+    assert min_depth_below(d, [1, 1, 1, 1, 1], 2.0) == 30
+    assert math.isnan(min_depth_below(d, [1, 1, 1, 1, 3], 2.0))
+    assert min_depth_below(d, [1, np.nan, 1, 1, 1], 2.0) == 40
+
+
+def test_reference_choice():
+    class I:
+        id = "x"
+        true_tip_deflection = np.array([1.0])
+        tip_deflection = np.array([2.0])
+
+    assert reference_of(I, "auto")[1] == "truth"
+    assert reference_of(I, "measured")[1] == "measured"
+    I.true_tip_deflection = None
+    assert reference_of(I, "auto")[1] == "measured"
+    with pytest.raises(ValueError, match="true_tip_deflection_mm"):
+        reference_of(I, "truth")
+
+
+# ---------------------------------------------------------------------- exact recovery (no noise, the estimator's own model)
+META = {
+    "name": "lumped-model data",
+    "needle": {"length_mm": 200.0, "outer_radius_mm": 0.635, "inner_radius_mm": 0.5, "youngs_modulus_gpa": 200.0,
+               "bevel_angle_deg": 20.0},
+    "tissue": {"name": "synthetic", "tip_load_n": 1.5},
+    "final_depth_mm": 140.0,
+    "measurement": {"source": "simulated"},
+}
+
+
+def _lumped_dataset(root, k0=900.0, k1=1.3, n=3, negative_at=None):
+    model = LumpedModel(NEEDLE, 50)
+    d = np.arange(0.0, 141.0, 1.0)
+    v = model.tip_deflection(d * 1e-3, 1.5, k0, k1) * 1e3
+    tables = []
+    for i in range(n):
+        vi = v.copy()
+        if negative_at is not None and i == 1:
+            vi[np.flatnonzero(d == negative_at)] = -0.1
+        tables.append(dataset.InsertionTable(f"{i + 1}", {"depth_mm": d, "tip_deflection_mm": vi}))
+    return dataset.write(root, META, tables)
+
+
+def test_protocol_recovers_the_estimators_own_paths(tmp_path):
+    root = _lumped_dataset(tmp_path / "e")
+    st = EvaluationSettings(sweep_start=0.05, sweep_stop=0.14, sweep_step=0.045)
+    ev = evaluate(dataset.load(root), st)
+    assert ev.reference == "measured" and ev.tip_load == 1.5 and ev.tip_load_source.startswith("metadata")
+    # one observation, both parameters free: the fit reproduces the observation exactly
+    for row in ev.fig11["insertions"]:
+        j = int(np.argmin(np.abs(row["depth"] - 0.08)))
+        assert row["predicted"][j] == pytest.approx(row["reference"][j], rel=1e-6)
+    # least squares on all frames recovers (k0, k1) and predicts the other insertions exactly
+    assert ev.transfer["k1"] == pytest.approx(1.3, rel=1e-5)
+    assert ev.transfer["k0"] == pytest.approx(900.0, rel=1e-4)
+    assert ev.transfer["summary"]["max_error"]["mean"] < 1e-8
+    comp = {r["method"]: r for r in ev.comparison}
+    assert comp["b"]["max"] < 1e-8 and comp["d"]["max"] < 1e-8  # k1 known / several frames: exact
+    assert comp["c"]["n"] == 0 and comp["e"]["n"] == 0  # no fixed probe, no force columns: not run, reported
+    assert ev.virtual_sensor == []
+    assert {f["method"] for f in ev.failures["comparison"]} == {"c", "e"}
+
+
+def test_unreachable_observation_is_counted_not_hidden(tmp_path):
+    root = _lumped_dataset(tmp_path / "e", negative_at=80.0)
+    ev = evaluate(dataset.load(root), EvaluationSettings(sweep_start=0.08, sweep_stop=0.08, observation_window=0.0))
+    assert [f["insertion"] for f in ev.failures["fig11"]] == ["2"]
+    assert "deflection" in ev.failures["fig11"][0]["reason"]
+    assert ev.fig12["rows"][0]["n"] == 2
+
+
+def test_tip_load_unknown_is_a_clear_error(tmp_path):
+    meta = dict(META, tissue={"name": "x"})
+    d = np.arange(0.0, 141.0, 10.0)
+    root = dataset.write(tmp_path / "e", meta, [dataset.InsertionTable("1", {"depth_mm": d, "tip_deflection_mm": 1e-4 * d**2})])
+    with pytest.raises(ValueError, match="tip load is unknown"):
+        evaluate(dataset.load(root))
+    ev = evaluate(dataset.load(root), EvaluationSettings(tip_load=2.0, sweep_start=0.1, sweep_stop=0.1))
+    assert ev.tip_load_source == "given"
+
+
+# ---------------------------------------------------------------------- end to end on the simulator
+@pytest.fixture(scope="module")
+def gelatin(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sim") / "gelatin"
+    simulate_experiment("gelatin", 3, root, seed=3)
+    st = EvaluationSettings(sweep_start=0.03, sweep_stop=0.14, sweep_step=0.022)
+    return dataset.load(root), evaluate(dataset.load(root), st)
+
+
+def test_end_to_end_numbers_within_bounds(gelatin):
+    ds, ev = gelatin
+    assert ev.reference == "truth"
+    assert ev.tip_load == pytest.approx(3.136, rel=0.15)  # from three thin-sample trials
+    assert "thin-sample" in ev.tip_load_source
+    assert not ev.failures
+    rows = ev.fig12["rows"]
+    assert [round(r["sampled_depth"] * 1e3) for r in rows] == [30, 52, 74, 96, 118, 140]
+    assert rows[0]["max_error"] > rows[-1]["max_error"]  # a deeper image predicts better
+    assert all(r["max_error"] < 1.5e-3 for r in rows[1:])
+    assert ev.fig12["minimum_depth"]["max_error<2mm"]["depth"] <= 0.052
+    for r in ev.fig11["insertions"]:
+        assert r["errors"].max < 1.5e-3
+        assert r["errors"].mean <= r["errors"].max
+    t2 = ev.table2
+    assert t2["k1"]["n"] == 3 * 5 and 0.0 <= t2["k1"]["mean"] <= 4.0
+    assert t2["max"]["mean"] < 1.5e-3
+    assert len(ev.transfer["rows"]) == 2 and ev.transfer["summary"]["max_error"]["mean"] < 2e-3
+    # seed 002 Table I: three models at 60 and 120 mm, |δ̄| the mean true deflection there
+    assert [(r["model"], round(r["depth"] * 1e3)) for r in ev.virtual_sensor] == [(1, 60), (2, 60), (3, 60), (1, 120), (2, 120), (3, 120)]
+    truth120 = np.mean([np.interp(0.12, i.depth, i.true_tip_deflection) for i in ds.insertions])
+    assert ev.virtual_sensor[-1]["mean_abs_deflection"] == pytest.approx(abs(truth120), rel=1e-9)
+    assert all(r["mae"] < 2e-3 for r in ev.virtual_sensor)
+    comp = {r["method"]: r for r in ev.comparison}
+    assert set(comp) == set("abcde") and all(r["n"] == 2 for r in comp.values())
+    assert all(r["max"] < 3e-3 for r in comp.values())
+    assert sum(r["future_mean_best"] for r in comp.values()) == 1
+
+
+def test_report_is_written_completely_and_not_over_a_folder(gelatin, tmp_path):
+    _, ev = gelatin
+    out = write_report(ev, tmp_path / "rep", command="needlebend evaluate X --out rep")
+    for name in REPORT_FILES:
+        assert (out / name).stat().st_size > 0, name
+    md = (out / "report.md").read_text()
+    assert "Fig. 12" in md and "Table II" in md and "needlebend evaluate X --out rep" in md
+    html = (out / "report.html").read_text()
+    assert "<table>" in html and "fig12.png" in html
+    fig12 = np.genfromtxt(out / "fig12.csv", delimiter=",", names=True)
+    assert fig12["max_error_mm"][0] == pytest.approx(ev.fig12["rows"][0]["max_error"] * 1e3, rel=1e-5)
+    with pytest.raises(FileExistsError, match="not empty"):
+        write_report(ev, out)
+
+
+def test_measured_reference_with_dropouts_keeps_every_table(tmp_path):
+    d = np.arange(0.0, 141.0, 1.0)
+    model = LumpedModel(NEEDLE, 50)
+    v = model.tip_deflection(d * 1e-3, 1.5, 900.0, 1.3) * 1e3
+    v[[60, 100, 120]] = np.nan  # frames where the probe saw nothing
+    cols = {"depth_mm": d, "tip_deflection_mm": v, "force_y_n": -0.01 * d / 140, "moment_x_nm": -0.002 * d / 140}
+    root = dataset.write(tmp_path / "e", META, [dataset.InsertionTable(str(i), cols) for i in (1, 2)])
+    ev = evaluate(dataset.load(root), EvaluationSettings(sweep_start=0.06, sweep_stop=0.12, sweep_step=0.06))
+    assert ev.reference == "measured"
+    assert len(ev.virtual_sensor) == 6 and all(np.isfinite(r["mae"]) for r in ev.virtual_sensor)
+    # the sampled frames at 60 and 120 mm are missing: the nearest measured frame within 2 mm is used
+    assert [r["n"] for r in ev.fig12["rows"]] == [2, 2]
+    assert not ev.failures.get("fig12")
+
+
+# ---------------------------------------------------------------------- measured against the truth
+def test_measurement_errors_by_hand(tmp_path):
+    """Median, p95, max, bias, RMS and the frame counts of measured − truth, hand-computed."""
+    d = np.arange(0.0, 5.0)
+    truth = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    meas = truth + np.array([0.0, 0.1, -0.2, np.nan, 0.3])  # one frame lost
+    probe = np.array([np.nan, np.nan, 0.5, 0.6, 0.7])
+    probe_true = np.array([np.nan, np.nan, 0.5, 0.5, 0.5])
+    meta = dict(META, probe={"mode": "fixed", "plane_depth_mm": 2.0})
+    cols = {"depth_mm": d, "tip_deflection_mm": meas, "true_tip_deflection_mm": truth,
+            "probe_deflection_mm": probe, "true_probe_deflection_mm": probe_true}
+    root = dataset.write(tmp_path / "e", meta, [dataset.InsertionTable("1", cols)])
+    rows = {r["column"]: r for r in measurement_errors(dataset.load(root))}
+    assert set(rows) == {"tip_deflection_mm", "probe_deflection_mm"}  # no us/camera columns: not listed
+    tip = rows["tip_deflection_mm"]
+    e = np.array([0.0, 0.1, -0.2, 0.3]) * 1e-3
+    assert (tip["expected"], tip["measured"], tip["source"]) == (5, 4, "")
+    assert tip["median"] == pytest.approx(0.15e-3) and tip["max"] == pytest.approx(0.3e-3)
+    assert tip["p95"] == pytest.approx(np.percentile(np.abs(e), 95))
+    assert tip["bias"] == pytest.approx(0.05e-3) and tip["rms"] == pytest.approx(np.sqrt(np.mean(e**2)))
+    pr = rows["probe_deflection_mm"]
+    assert (pr["expected"], pr["measured"]) == (3, 3)  # frames before the plane have no truth
+    assert pr["max"] == pytest.approx(0.2e-3) and pr["bias"] == pytest.approx(0.1e-3)
+
+
+def test_measurement_errors_count_only_frames_with_an_image(tmp_path):
+    """With an images block naming the column, the frames expected are those with an image."""
+    d = np.arange(0.0, 4.0)
+    (tmp_path / "e" / "images").mkdir(parents=True)
+    (tmp_path / "e" / "images" / "f.png").write_bytes(b"\x89PNG")
+    cols = {"depth_mm": d, "tip_deflection_mm": [np.nan, 1.1, np.nan, np.nan], "true_tip_deflection_mm": [0.0, 1.0, 2.0, 3.0],
+            "us_image": [None, "images/f.png", "images/f.png", None]}
+    meta = dict(META, images={"us_image": {"kind": "transverse", "probe": "follow", "pixel_spacing_mm": [0.1, 0.1],
+                                           "deflection_column": "tip_deflection_mm"}})
+    root = dataset.write(tmp_path / "e", meta, [dataset.InsertionTable("1", cols)], force=True)
+    (row,) = measurement_errors(dataset.load(root))
+    assert (row["source"], row["expected"], row["measured"]) == ("us_image", 2, 1)
+    assert row["median"] == pytest.approx(0.1e-3)
