@@ -1,16 +1,16 @@
-"""Benchmark of needle localisation in images, against the seeds' plain methods.
+"""Benchmark of needle localisation in images, against the papers' plain methods.
 
 Accuracy on the synthetic generators (known truth) across noise levels, and
 speed, each with a naive baseline in the same run:
 
 * transverse -- :func:`needlebend.imaging.transverse.track` against
-  :func:`~needlebend.imaging.transverse.track_seed` (the seed's ROI + stretch +
+  :func:`~needlebend.imaging.transverse.track_centroid` (the paper's ROI + stretch +
   threshold + centroid). 640 x 480 frames at 0.1 mm with a bright boundary, a
   calcification as bright as the needle and dropout frames; the noise level
   is the needle-to-speckle contrast (20 dB is the "realistic" level).
   A present frame counts as *lost* when the needle is not found or the error
-  exceeds 1 mm; the seed never says "missing", so only the error counts for it.
-* longitudinal -- :func:`needlebend.imaging.longitudinal.segment` against the seeds'
+  exceeds 1 mm; the paper never says "missing", so only the error counts for it.
+* longitudinal -- :func:`needlebend.imaging.longitudinal.segment` against the papers'
   single RANSAC on the same candidate points (no distractor rules), both
   taking the tip by arc length from the given entry. 640 x 480 images at
   0.2 mm with container walls / a bright boundary and short echoes; the noise
@@ -41,7 +41,7 @@ from needlebend.imaging.synthetic import (
     longitudinal_image,
     transverse_sequence,
 )
-from needlebend.imaging.transverse import track, track_seed
+from needlebend.imaging.transverse import track, track_centroid
 
 from _bench import machine, median_time  # noqa: E402 (benchmarks/ is on sys.path)
 
@@ -89,7 +89,7 @@ def transverse_accuracy(levels, seeds, n, shape):
         for s in seeds:
             seq, c, vis = transverse_case(db, s, n, shape)
             start = c[0] / H_US - [0.0, R / H_US]
-            res = {"robust": track(seq.frames, H_US, R, start_px=start), "seed": track_seed(seq.frames, H_US, start_px=start)}
+            res = {"robust": track(seq.frames, H_US, R, start_px=start), "seed": track_centroid(seq.frames, H_US, start_px=start)}
             on = vis > 0
             present += int(on.sum())
             absent += int((~on).sum())
@@ -119,8 +119,8 @@ def transverse_speed(repeat: int):
     start = c[0] / H_US - [0.0, R / H_US]
     n = seq.frames.shape[0]
     t_robust = median_time(lambda: track(seq.frames, H_US, R, start_px=start), repeat) / n
-    t_seed = median_time(lambda: track_seed(seq.frames, H_US, start_px=start), repeat) / n
-    return t_robust * 1e3, t_seed * 1e3
+    t_centroid = median_time(lambda: track_centroid(seq.frames, H_US, start_px=start), repeat) / n
+    return t_robust * 1e3, t_centroid * 1e3
 
 
 # ---------------------------------------------------------------- longitudinal
@@ -142,7 +142,7 @@ def longitudinal_scene(polarity: str, level: float, seed: int) -> LongitudinalSc
 
 
 def naive_segment(img, h, entry_px, length_m, polarity):
-    """The seeds' pipeline with one plain RANSAC on all candidate points and no distractor rules."""
+    """The papers' pipeline with one plain RANSAC on all candidate points and no distractor rules."""
     st = SegmentSettings()
     x = enhance(img)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -219,14 +219,14 @@ def main() -> None:
     levels = [30.0, 20.0, 14.0] if quick else [30.0, 24.0, 20.0, 16.0, 12.0]
     print(f"Transverse accuracy: {len(seeds)} sequences x {n} frames of {shape[1]}x{shape[0]} px per level, 0.1 mm pixels,")
     print("with a boundary, a calcification as bright as the needle and dropout frames. Errors in mm over found present frames.")
-    print(f"{'contrast dB':>11} | {'robust median':>13} {'p95':>6} {'loss':>6} {'false+':>6} | {'seed median':>11} {'p95':>6} {'loss':>6}")
+    print(f"{'contrast dB':>11} | {'robust median':>13} {'p95':>6} {'loss':>6} {'false+':>6} | {'centroid med':>11} {'p95':>6} {'loss':>6}")
     for r in transverse_accuracy(levels, seeds, n, shape):
         print(f"{r[0]:>11.0f} | {r[1]:>13.3f} {r[2]:>6.3f} {r[3]:>6.1%} {r[4]:>6.1%} | {r[5]:>11.3f} {r[6]:>6.3f} {r[7]:>6.1%}")
     print()
 
     rep = 3 if quick else 7
     tr, ts = transverse_speed(rep)
-    print(f"Transverse speed, 640x480 frames: robust track {tr:.2f} ms/frame; seed centroid {ts:.2f} ms/frame (median of {rep})")
+    print(f"Transverse speed, 640x480 frames: robust track {tr:.2f} ms/frame; centroid (Rossa et al.) {ts:.2f} ms/frame (median of {rep})")
     print()
 
     lseeds = list(range(3 if quick else 10))

@@ -1,6 +1,6 @@
 """Benchmark of the lumped model and identification, against a naive baseline.
 
-The naive baseline is the seed's way: every model evaluation is a generic
+The naive baseline is the paper's way: every model evaluation is a generic
 nonlinear solve of the full joint system (MINPACK hybrid,
 ``solve_equilibrium_generic``) and k0 is found by a scalar root search around
 it. Both run here, in the same process, on the same inputs.
@@ -68,7 +68,7 @@ def main(argv=None) -> int:
     path_depths = np.arange(0, 141) / 1e3
 
     print(f"machine: {machine()}")
-    print(f"needle: seed's 18 G, L = 200 mm, n = 50, scheme hencky; Q = {Q} N, k0 = {K0}, k1 = {K1}\n")
+    print(f"needle: the paper's 18 G, L = 200 mm, n = 50, scheme hencky; Q = {Q} N, k0 = {K0}, k1 = {K1}\n")
     rows = []
 
     t = median_time(lambda: model.tip_deflection(DEPTH, Q, K0, K1), r_fast, 50)

@@ -2,7 +2,7 @@
 
 Prints, for each load model and deflection variant, the median wall time of
 :func:`needlebend.sensing.virtual_sensor.estimate_tip_deflection` next to a naive
-per-sample Python loop over the same samples (seed 002 eqs. 1–14 written
+per-sample Python loop over the same samples (Lehmann et al. eqs. 1–14 written
 out with :mod:`math`), measured in the same run, and checks that both agree.
 
 Run:  .venv/bin/python benchmarks/virtual_sensor.py [--samples N] [--repeats R]
@@ -14,13 +14,13 @@ import argparse
 
 import numpy as np
 
-from needlebend.sensing.synthetic import SEED_NEEDLE
+from needlebend.sensing.synthetic import PAPER_NEEDLE
 from needlebend.sensing.virtual_sensor import LOAD_SHAPES, MODELS, estimate_tip_deflection
 
 from _bench import median_time  # noqa: E402 (benchmarks/ is on sys.path)
 
-L = SEED_NEEDLE.length
-EI = SEED_NEEDLE.flexural_rigidity
+L = PAPER_NEEDLE.length
+EI = PAPER_NEEDLE.flexural_rigidity
 C = 0.01
 S_MIN = 1e-3
 

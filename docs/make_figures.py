@@ -21,7 +21,7 @@ from needlebend.model import elastica
 from needlebend.plotting import plot_identification
 
 IMG = Path(__file__).parent / "img"
-NEEDLE = nb.Needle(0.2, 200e9, 0.635e-3, 0.5e-3)  # the seed's 18 G needle, L = 200 mm
+NEEDLE = nb.Needle(0.2, 200e9, 0.635e-3, 0.5e-3)  # the paper's 18 G needle, L = 200 mm
 EI = NEEDLE.flexural_rigidity
 Q = 1.47
 
@@ -71,13 +71,13 @@ def convergence():
 
 
 def continuity():
-    """Tip deflection against depth around a few joints: the seed's staircase vs ours."""
+    """Tip deflection against depth around a few joints: the paper's staircase vs ours."""
     m = nb.LumpedModel(NEEDLE, 50, "paper")
     ell = m.link_length
     depths = np.linspace(0.1 - 2 * ell, 0.1 + 2 * ell, 400)
     stair = m.tip_deflection(np.floor(depths / ell + 1e-9) * ell, Q, 1500.0, 1.5)
     fig, ax = plt.subplots(figsize=(6.4, 3.2), dpi=120)
-    ax.plot(depths * 1e3, stair * 1e3, color="0.5", label="seed: joints enter one by one (staircase)")
+    ax.plot(depths * 1e3, stair * 1e3, color="0.5", label="Rossa et al.: joints enter one by one (staircase)")
     for scheme, ls in (("paper", "-"), ("hencky", "--")):
         mm = nb.LumpedModel(NEEDLE, 50, scheme)
         ax.plot(depths * 1e3, mm.tip_deflection(depths, Q, 1500.0, 1.5) * 1e3, ls, label=f"needlebend, scheme {scheme}")
@@ -94,11 +94,11 @@ def demo_figure():
     ex = json.loads(resources.files("needlebend").joinpath("data/demo.json").read_text())
     model = nb.LumpedModel(NEEDLE, ex["n_links"], ex["scheme"])
     obs = [(ex["observation"]["depth_mm"] / 1e3, ex["observation"]["tip_deflection_mm"] / 1e3)]
-    seed_like = nb.identify(model, ex["tip_load_n"], obs)
+    paper_like = nb.identify(model, ex["tip_load_n"], obs)
     with_k1 = nb.identify(model, ex["tip_load_n"], obs, k1=ex["k1_from_earlier_insertion"])
     ref = ex["reference_path"]
     plot_identification(
-        seed_like, IMG / "demo.png", np.arange(0, 141, 10.0),
+        paper_like, IMG / "demo.png", np.arange(0, 141, 10.0),
         reference=(np.array(ref["depths_mm"]), np.array(ref["tip_deflection_mm"])), with_k1=with_k1,
     )
 

@@ -26,7 +26,7 @@ from needlebend.imaging.synthetic import (
     longitudinal_image,
     transverse_sequence,
 )
-from needlebend.imaging.transverse import track, track_seed
+from needlebend.imaging.transverse import track, track_centroid
 
 IMG = Path(__file__).parent / "img"
 H, R = 0.1e-3, 0.635e-3
@@ -47,7 +47,7 @@ def transverse():
     seq = transverse_sequence(scene, c, 0, visible=vis)
     start = c[0] / H - [0, R / H]
     tr = track(seq.frames, H, R, start_px=start)
-    sd = track_seed(seq.frames, H, start_px=start)
+    sd = track_centroid(seq.frames, H, start_px=start)
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.2), gridspec_kw={"width_ratios": [1.25, 1, 1.3]})
     ax = axes[0]
@@ -63,7 +63,7 @@ def transverse():
     ax.add_patch(patches.Rectangle((c0 * 0.1, r0 * 0.1), (c1 - c0) * 0.1, (r1 - r0) * 0.1, fill=False, ec="y", lw=1, label="ROI (10 radii)"))
     ax.plot(c[j, 0] * 1e3, c[j, 1] * 1e3, "c+", ms=12, mew=2, label="truth (centre)")
     ax.plot(tr.x_m[j] * 1e3, tr.y_m[j] * 1e3, "gx", ms=10, mew=2, label="track (top echo + r)")
-    ax.plot(sd.x_m[j] * 1e3, sd.y_m[j] * 1e3, "r.", ms=10, label="seed centroid")
+    ax.plot(sd.x_m[j] * 1e3, sd.y_m[j] * 1e3, "r.", ms=10, label="centroid (Rossa et al.)")
     ax.set_xlim(25, 40)
     ax.set_ylim(26, 14)
     ax.set_title("zoom: ROI, truth and estimates")
@@ -73,7 +73,7 @@ def transverse():
     e_tr = np.hypot(tr.x_m - c[:, 0], tr.y_m - c[:, 1]) * 1e3
     e_sd = np.hypot(sd.x_m - c[:, 0], sd.y_m - c[:, 1]) * 1e3
     ax.axvspan(17.5, 24.5, color="0.85", label="needle absent (dropout)")
-    ax.semilogy(np.arange(n), e_sd, "r.-", label="seed centroid")
+    ax.semilogy(np.arange(n), e_sd, "r.-", label="centroid (Rossa et al.)")
     ax.semilogy(np.arange(n), np.where(tr.found, e_tr, np.nan), "g.-", label="track (found frames)")
     ax.plot(np.flatnonzero(~tr.found), np.full((~tr.found).sum(), 0.02), "kv", ms=5, label="marked missing")
     ax.set_xlabel("frame")

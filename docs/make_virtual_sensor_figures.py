@@ -5,7 +5,7 @@ Writes
   docs/img/virtual_sensor_synthetic.png  estimates against the truth on synthetic insertions
   docs/data/ft_uniform.csv               a synthetic force/torque recording (CLI examples)
   docs/data/axial_1.csv … axial_3.csv    synthetic axial-force trials (CLI examples)
-and prints the Markdown tables quoted in the document (seed 002 Table I form,
+and prints the Markdown tables quoted in the document (Lehmann et al. Table I form,
 and the point-load substitution gap).
 
 Run from the repository root:  MPLBACKEND=Agg .venv/bin/python docs/make_virtual_sensor_figures.py
@@ -26,7 +26,7 @@ from matplotlib.patches import FancyArrowPatch, Rectangle  # noqa: E402
 from needlebend.experiments.metrics import table_one  # noqa: E402
 from needlebend.sensing.recordings import remove_tare, smooth, write_csv  # noqa: E402
 from needlebend.sensing.synthetic import (  # noqa: E402
-    SEED_NEEDLE,
+    PAPER_NEEDLE,
     synthetic_axial_recording,
     synthetic_recording,
 )
@@ -35,8 +35,8 @@ from needlebend.sensing.virtual_sensor import LOAD_SHAPES, MODELS, estimate_tip_
 DOCS = Path(__file__).resolve().parent
 IMG = DOCS / "img"
 DATA = DOCS / "data"
-L = SEED_NEEDLE.length
-EI = SEED_NEEDLE.flexural_rigidity
+L = PAPER_NEEDLE.length
+EI = PAPER_NEEDLE.flexural_rigidity
 DISTS = ("uniform", "triangular", "two-triangular", "parabolic")
 SMOOTH = 101  # samples at 1 kHz
 TRIALS = 3
@@ -111,7 +111,7 @@ def sign_figure(path):
         ax.set_aspect("equal")
         ax.axis("off")
     fig.text(0.02, 0.01, "+y (up) is the direction of bending; z runs from the base (clamp, z = 0) to the tip.  "
-             "F_R = F_1 − F_2,  M_R = F_1(l_1 + c) − F_2(l_2 + c)  (seed 002 eqs. 1–2).", fontsize=8)
+             "F_R = F_1 − F_2,  M_R = F_1(l_1 + c) − F_2(l_2 + c)  (Lehmann et al. eqs. 1–2).", fontsize=8)
     fig.tight_layout(rect=(0, 0.03, 1, 1))
     fig.savefig(path, dpi=130)
     plt.close(fig)
@@ -173,7 +173,7 @@ def table_markdown():
 
 
 def gap_markdown(data):
-    """How far the seed's point loads are from the distributed loads' own deflection."""
+    """How far the paper's point loads are from the distributed loads' own deflection."""
     lines = ["| model | l_in | per N of F_1 | per N of F_2 | on the `uniform`, `triangular`, `two-triangular` insertions (trial 1) |",
              "|---|---|---|---|---|"]
     for m, model in MODELS.items():

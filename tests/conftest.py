@@ -1,4 +1,4 @@
-"""Shared fixtures: the seed's 18 G brachytherapy needle (seed 000, §II-C)."""
+"""Shared fixtures: the paper's 18 G brachytherapy needle (Rossa et al., §II-C)."""
 
 from __future__ import annotations
 
@@ -16,24 +16,24 @@ settings.register_profile("ci", derandomize=True, database=None, print_blob=True
 if os.environ.get("CI"):
     settings.load_profile("ci")
 
-#: Seed 000 §II-C: E = 200 GPa, r_in = 0.5 mm, r_out = 0.635 mm. The seed's
+#: Rossa et al. §II-C: E = 200 GPa, r_in = 0.5 mm, r_out = 0.635 mm. The paper's
 #: K = 3.93 N·m/rad at n = 50 (eq. 9) corresponds to L = 200 mm.
-SEED_E = 200e9
-SEED_R_OUT = 0.635e-3
-SEED_R_IN = 0.5e-3
-SEED_LENGTH = 0.200
-SEED_I = math.pi * (SEED_R_OUT**4 - SEED_R_IN**4) / 4.0
-SEED_EI = SEED_E * SEED_I
+PAPER_E = 200e9
+PAPER_R_OUT = 0.635e-3
+PAPER_R_IN = 0.5e-3
+PAPER_LENGTH = 0.200
+PAPER_I = math.pi * (PAPER_R_OUT**4 - PAPER_R_IN**4) / 4.0
+PAPER_EI = PAPER_E * PAPER_I
 
 
 @pytest.fixture
-def seed_needle() -> Needle:
-    return Needle(SEED_LENGTH, SEED_E, SEED_R_OUT, SEED_R_IN)
+def paper_needle() -> Needle:
+    return Needle(PAPER_LENGTH, PAPER_E, PAPER_R_OUT, PAPER_R_IN)
 
 
 @pytest.fixture
 def seed_ei() -> float:
-    return SEED_EI
+    return PAPER_EI
 
 
 @pytest.fixture(scope="module")

@@ -25,7 +25,7 @@ from needlebend.cli import main
 
 GRAVITY = 9.80665
 NEEDLE_18G = Needle.from_gauge(18, 0.2)  # what --gauge 18 --length-mm 200 means
-SEED_NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)  # explicit radii of the seed
+PAPER_NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)  # explicit radii of the paper
 EXPLICIT = ["--r-out-mm", "0.635", "--r-in-mm", "0.5", "--youngs-gpa", "200"]
 G18 = ["--gauge", "18", "--length-mm", "200"]
 Q = 1.47
@@ -85,9 +85,9 @@ def test_free_space_mass(capsys):
     assert obj == run_json(capsys, "free-space", *G18, "--load-n", repr(0.050 * GRAVITY))
 
 
-def test_free_space_explicit_radii_equal_the_seed_needle(capsys):
+def test_free_space_explicit_radii_equal_the_paper_needle(capsys):
     obj = run_json(capsys, "free-space", "--length-mm", "200", *EXPLICIT, "--load-n", "0.49")
-    shape = model_of(SEED_NEEDLE).free_space_deflection(0.49)
+    shape = model_of(PAPER_NEEDLE).free_space_deflection(0.49)
     assert obj["tip_deflection_mm"] == pytest.approx(shape.tip_deflection * 1e3, rel=1e-12)
     # stainless is the default material: 200 GPa without --youngs-gpa
     assert obj == run_json(capsys, "free-space", "--r-out-mm", "0.635", "--r-in-mm", "0.5", "--load-n", "0.49")
@@ -131,7 +131,7 @@ def test_predict_comma_list_scheme_links_and_radii(capsys):
         "--depths-mm", "30,61.3,140", "--n-links", "80", "--scheme", "paper",
     )
     assert obj["depths_mm"] == [30.0, 61.3, 140.0]
-    expected = model_of(SEED_NEEDLE, 80, "paper").tip_deflection(np.array([0.03, 0.0613, 0.14]), Q, k0, k1) * 1e3
+    expected = model_of(PAPER_NEEDLE, 80, "paper").tip_deflection(np.array([0.03, 0.0613, 0.14]), Q, k0, k1) * 1e3
     np.testing.assert_allclose(obj["tip_deflection_mm"], expected, rtol=0, atol=1e-6)
 
 
@@ -199,7 +199,7 @@ def test_identify_pattern_search_band_and_predict_range(capsys):
 
 
 def test_identify_least_squares_several_observations(capsys):
-    model = model_of(SEED_NEEDLE, 50, "paper")
+    model = model_of(PAPER_NEEDLE, 50, "paper")
     k0, k1 = 800.0, 1.8
     obs = [(d, model.tip_deflection(d / 1e3, Q, k0, k1) * 1e3) for d in (40.0, 80.0, 120.0)]
     args = ["identify", "--length-mm", "200", *EXPLICIT, "--scheme", "paper", "--tip-load-n", Q]

@@ -146,7 +146,7 @@ def test_end_to_end_numbers_within_bounds(gelatin):
     assert t2["k1"]["n"] == 3 * 5 and 0.0 <= t2["k1"]["mean"] <= 4.0
     assert t2["max"]["mean"] < 1.5e-3
     assert len(ev.transfer["rows"]) == 2 and ev.transfer["summary"]["max_error"]["mean"] < 2e-3
-    # seed 002 Table I: three models at 60 and 120 mm, |δ̄| the mean true deflection there
+    # Lehmann et al. Table I: three models at 60 and 120 mm, |δ̄| the mean true deflection there
     assert [(r["model"], round(r["depth"] * 1e3)) for r in ev.virtual_sensor] == [(1, 60), (2, 60), (3, 60), (1, 120), (2, 120), (3, 120)]
     truth120 = np.mean([np.interp(0.12, i.depth, i.true_tip_deflection) for i in ds.insertions])
     assert ev.virtual_sensor[-1]["mean_abs_deflection"] == pytest.approx(abs(truth120), rel=1e-9)

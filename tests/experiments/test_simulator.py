@@ -20,52 +20,52 @@ from needlebend.experiments.simulator import (
 )
 from needlebend.experiments.presets import PRESETS, calibrate_foundation, nominal_tissue, sample_tissue
 
-from conftest import SEED_EI, SEED_LENGTH
+from conftest import PAPER_EI, PAPER_LENGTH
 
-NEEDLE = Needle(SEED_LENGTH, 200e9, 0.635e-3, 0.5e-3)
+NEEDLE = Needle(PAPER_LENGTH, 200e9, 0.635e-3, 0.5e-3)
 
 
 # ---------------------------------------------------------------------- no tissue: the cantilever
 @pytest.mark.parametrize("tip_force", ["dead", "follower"])
 def test_no_tissue_small_load_is_pl3_over_3ei(tip_force):
-    q = 1e-4 * SEED_EI / SEED_LENGTH**2
+    q = 1e-4 * PAPER_EI / PAPER_LENGTH**2
     ins = simulate_insertion(NEEDLE, Tissue.homogeneous(0.0, q), [0.1, 0.2], tip_force=tip_force)
-    lin = q * SEED_LENGTH**3 / (3 * SEED_EI)
+    lin = q * PAPER_LENGTH**3 / (3 * PAPER_EI)
     assert ins.tip_lateral[-1] == pytest.approx(lin, rel=2e-5)
-    assert ins.tip_angle[-1] == pytest.approx(q * SEED_LENGTH**2 / (2 * SEED_EI), rel=2e-5)
+    assert ins.tip_angle[-1] == pytest.approx(q * PAPER_LENGTH**2 / (2 * PAPER_EI), rel=2e-5)
     # the clamp carries the whole load: base moment Q·L, lateral load Q
-    assert ins.base_moment[-1] == pytest.approx(q * SEED_LENGTH, rel=1e-6)
+    assert ins.base_moment[-1] == pytest.approx(q * PAPER_LENGTH, rel=1e-6)
     assert ins.base_lateral_load[-1] == pytest.approx(q, rel=1e-9)
 
 
 @pytest.mark.parametrize("alpha", [1.0, 2.0])
 def test_no_tissue_large_deflection_matches_the_elastica(alpha):
     """Geometrically exact: Bisshopp & Drucker (dead load) and the follower-load elastica."""
-    q = alpha * SEED_EI / SEED_LENGTH**2
+    q = alpha * PAPER_EI / PAPER_LENGTH**2
     tissue = Tissue.homogeneous(0.0, q)
     dead = simulate_insertion(NEEDLE, tissue, [0.2], tip_force="dead")
-    v, u, angle = el.dead_load_cantilever(q, SEED_LENGTH, SEED_EI)
+    v, u, angle = el.dead_load_cantilever(q, PAPER_LENGTH, PAPER_EI)
     assert dead.tip_lateral[-1] == pytest.approx(v, rel=2e-5)
     assert dead.tip_axial[-1] == pytest.approx(u, rel=2e-5)
     assert dead.tip_angle[-1] == pytest.approx(angle, rel=2e-5)
     fol = simulate_insertion(NEEDLE, tissue, [0.2], tip_force="follower")
-    vf, uf, af = el.follower_load_cantilever(q, SEED_LENGTH, SEED_EI)
+    vf, uf, af = el.follower_load_cantilever(q, PAPER_LENGTH, PAPER_EI)
     assert fol.tip_lateral[-1] == pytest.approx(vf, rel=2e-5)
     assert fol.tip_angle[-1] == pytest.approx(af, rel=2e-5)
     # a linear beam would be far off here: the test can tell
-    assert abs(dead.tip_lateral[-1] - q * SEED_LENGTH**3 / (3 * SEED_EI)) > 0.05 * v
+    assert abs(dead.tip_lateral[-1] - q * PAPER_LENGTH**3 / (3 * PAPER_EI)) > 0.05 * v
 
 
 def test_beam_column_dead_axial_compression():
     """Cantilever under axial compression P and lateral Q: δ = (Q/P)(tan μL/μ − L), μ = √(P/EI)."""
-    p = 0.5 * (math.pi / 2) ** 2 * SEED_EI / SEED_LENGTH**2  # half the Euler load
+    p = 0.5 * (math.pi / 2) ** 2 * PAPER_EI / PAPER_LENGTH**2  # half the Euler load
     q = 1e-3
     tissue = Tissue((Layer(0.0, 0.0, q, p, 0.0),))
     ins = simulate_insertion(NEEDLE, tissue, [0.2], tip_force="dead")
-    mu = math.sqrt(p / SEED_EI)
-    closed = q / p * (math.tan(mu * SEED_LENGTH) / mu - SEED_LENGTH)
+    mu = math.sqrt(p / PAPER_EI)
+    closed = q / p * (math.tan(mu * PAPER_LENGTH) / mu - PAPER_LENGTH)
     assert ins.tip_lateral[-1] == pytest.approx(closed, rel=2e-4)
-    assert closed > 1.5 * q * SEED_LENGTH**3 / (3 * SEED_EI)  # compression matters
+    assert closed > 1.5 * q * PAPER_LENGTH**3 / (3 * PAPER_EI)  # compression matters
     assert ins.base_axial_force[-1] == pytest.approx(p, rel=1e-6)
 
 
@@ -103,15 +103,15 @@ def test_straight_foundation_matches_hetenyi_partial_insertion(k, depth):
     q = 1e-3
     ins = simulate_insertion(NEEDLE, Tissue.homogeneous(k, q), [depth], tip_force="dead", path_memory=False,
                              settings=SolverSettings(n_elements=400))
-    tip, moment = _hetenyi_partial(q, k, SEED_EI, SEED_LENGTH, depth)
+    tip, moment = _hetenyi_partial(q, k, PAPER_EI, PAPER_LENGTH, depth)
     assert ins.tip_lateral[-1] == pytest.approx(tip, rel=2e-3)
-    assert ins.base_moment[-1] == pytest.approx(moment, rel=5e-3, abs=1e-3 * q * SEED_LENGTH)
+    assert ins.base_moment[-1] == pytest.approx(moment, rel=5e-3, abs=1e-3 * q * PAPER_LENGTH)
 
 
 def test_straight_foundation_semi_infinite_end_load():
     """βd ≫ 1: Hetényi's semi-infinite beam, w(0) = 2Qβ/k, slope 2Qβ²/k."""
     k, q = 1e8, 1e-3
-    beta = (k / (4 * SEED_EI)) ** 0.25
+    beta = (k / (4 * PAPER_EI)) ** 0.25
     assert beta * 0.14 > 20
     ins = simulate_insertion(NEEDLE, Tissue.homogeneous(k, q), [0.14], tip_force="dead", path_memory=False)
     assert ins.tip_lateral[-1] == pytest.approx(2 * q * beta / k, rel=2e-3)
@@ -125,8 +125,8 @@ def test_cut_path_steady_curvature():
     ins = simulate_insertion(NEEDLE, Tissue.homogeneous(k, q), np.arange(1, 141) * 1e-3)
     sel = (ins.path_x > 0.06) & (ins.path_x < 0.13)
     curvature = 2 * np.polyfit(ins.path_x[sel], ins.path_y[sel], 2)[0]
-    assert curvature == pytest.approx(steady_curvature(q, k, SEED_EI), rel=0.03)
-    assert foundation_for_curvature(q, steady_curvature(q, k, SEED_EI), SEED_EI) == pytest.approx(k, rel=1e-12)
+    assert curvature == pytest.approx(steady_curvature(q, k, PAPER_EI), rel=0.03)
+    assert foundation_for_curvature(q, steady_curvature(q, k, PAPER_EI), PAPER_EI) == pytest.approx(k, rel=1e-12)
     # the shaft follows the tip: the shaft at a plane stays where the tip passed it
     plane = 0.05
     at_plane = ins.shaft_lateral_at(plane)

@@ -168,7 +168,7 @@ def test_fit_needle_rejects_a_wall_that_plain_ransac_takes():
     v = np.concatenate([wall_v, needle_v, clutter_v])
     w = np.ones_like(u)
     plain, _ = ransac((u, v), QuadraticModel, min_samples=3, residual_threshold=2.0, max_trials=300, rng=0)
-    assert abs(plain(200.0) - 30.0) < 2.0, "the seed's single RANSAC takes the longest line: the wall"
+    assert abs(plain(200.0) - 30.0) < 2.0, "the paper's single RANSAC takes the longest line: the wall"
     curve = fit_needle(u, v, w, extent=400, settings=SegmentSettings())
     assert abs(curve.model(200.0) - (150 + 0.0004 * 160**2)) < 1.0
     assert 38 <= curve.u_min <= 45 and 295 <= curve.u_max <= 315

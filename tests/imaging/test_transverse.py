@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from needlebend.imaging.synthetic import Boundary, Calcification, TransverseScene, transverse_frame, transverse_sequence
-from needlebend.imaging.transverse import TrackerSettings, find_needle, roi_half_size_px, track, track_seed
+from needlebend.imaging.transverse import TrackerSettings, find_needle, roi_half_size_px, track, track_centroid
 
 H = 0.1e-3  # pixel, m
 R = 0.635e-3  # 18 G radius, m
@@ -52,16 +52,16 @@ def test_known_truth_accuracy_at_realistic_speckle(seed):
 
 
 def test_locks_on_top_of_tail_not_its_centroid():
-    """A long bright comet tail drags the seed's centroid down; the tracker stays on the surface."""
+    """A long bright comet tail drags the paper's centroid down; the tracker stays on the surface."""
     scene = TransverseScene(shape_px=SHAPE, needle_contrast_db=26.0, reverb_decay=0.92, reverb_count=20)
     c = path(15, move=(0.0005, 0.0))
     seq = transverse_sequence(scene, c, 3)
     start = top_px(c)[0]
     tr = track(seq.frames, H, R, start_px=start)
-    seed = track_seed(seq.frames, H, start_px=start)
+    centroid = track_centroid(seq.frames, H, start_px=start)
     surface = c[:, 1] - R
     assert np.median(np.abs(tr.y_m - R - surface)) * 1e3 <= 0.15
-    assert np.median(seed.y_m - surface) * 1e3 >= 1.0  # the centroid lies far down the tail
+    assert np.median(centroid.y_m - surface) * 1e3 >= 1.0  # the centroid lies far down the tail
 
 
 def test_metres_are_origin_plus_pixels_times_spacing():
@@ -151,18 +151,18 @@ def test_automatic_start_finds_the_needle_not_the_calcification(seed):
     assert math.hypot(tr.x_m[0] - centre[0], tr.y_m[0] - centre[1]) * 1e3 < 0.3
 
 
-def test_seed_tracker_is_the_plain_centroid():
-    """track_seed: every frame 'found', no gating; it follows clutter where track refuses."""
+def test_paper_tracker_is_the_plain_centroid():
+    """track_centroid: every frame 'found', no gating; it follows clutter where track refuses."""
     n = 20
     c = path(n, move=(0.0003, 0.0))
     calc = Calcification(x_m=c[0, 0] + 2.2e-3, y_m=c[0, 1] - R, contrast_db=24.0)
     vis = np.ones(n)
     vis[5:] = 0.0
     seq = transverse_sequence(TransverseScene(shape_px=SHAPE, calcifications=(calc,)), c, 13, visible=vis)
-    seed = track_seed(seq.frames, H, start_px=top_px(c)[0])
-    assert seed.found.all() and np.all(seed.confidence == 1)
-    drift = np.hypot(seed.x_m[-1] - c[-1, 0], seed.y_m[-1] - c[-1, 1])
-    assert drift > 1.5e-3  # the seed wandered off to the calcification / speckle
+    centroid = track_centroid(seq.frames, H, start_px=top_px(c)[0])
+    assert centroid.found.all() and np.all(centroid.confidence == 1)
+    drift = np.hypot(centroid.x_m[-1] - c[-1, 0], centroid.y_m[-1] - c[-1, 1])
+    assert drift > 1.5e-3  # the centroid wandered off to the calcification / speckle
     tr = track(seq.frames, H, R, start_px=top_px(c)[0])
     assert not tr.found[6:].any()
 

@@ -9,7 +9,7 @@ from scipy import integrate, optimize
 
 from needlebend.model import elastica as el
 
-from conftest import SEED_EI
+from conftest import PAPER_EI
 
 # Large-deflection cantilever, tip load of fixed direction (Bisshopp & Drucker
 # 1945; tabulated to five figures e.g. by Mattiasson 1981):
@@ -24,7 +24,7 @@ LITERATURE_DEAD = {
 @pytest.mark.parametrize("alpha", sorted(LITERATURE_DEAD))
 @pytest.mark.parametrize("length", [0.2, 1.0])
 def test_dead_load_literature(alpha, length):
-    ei = SEED_EI
+    ei = PAPER_EI
     v_ref, du_ref, angle_ref = LITERATURE_DEAD[alpha]
     v, u, angle = el.dead_load_cantilever(alpha * ei / length**2, length, ei)
     assert v / length == pytest.approx(v_ref, abs=5e-5)
@@ -34,7 +34,7 @@ def test_dead_load_literature(alpha, length):
 
 @pytest.mark.parametrize("alpha", [1e-6, 1e-4, 1e-3])
 def test_dead_load_small_loads_linear(alpha):
-    ei, length = SEED_EI, 0.2
+    ei, length = PAPER_EI, 0.2
     p = alpha * ei / length**2
     v, u, angle = el.dead_load_cantilever(p, length, ei)
     lin = p * length**3 / (3 * ei)
@@ -45,7 +45,7 @@ def test_dead_load_small_loads_linear(alpha):
 
 
 def test_dead_load_odd_and_zero():
-    ei, length = SEED_EI, 0.2
+    ei, length = PAPER_EI, 0.2
     p = 3 * ei / length**2
     v, u, a = el.dead_load_cantilever(p, length, ei)
     vm, um, am = el.dead_load_cantilever(-p, length, ei)
@@ -79,7 +79,7 @@ def _follower_closed_form(load, length, ei):
 
 @pytest.mark.parametrize("load,length", [(1.47, 0.14), (0.3, 0.2), (1.0, 0.05), (2.5, 0.2)])
 def test_follower_load_vs_first_integral(load, length):
-    ei = SEED_EI
+    ei = PAPER_EI
     lat, ax, ang = el.follower_load_cantilever(load, length, ei)
     lat_ref, ax_ref, ang_ref = _follower_closed_form(load, length, ei)
     assert ang == pytest.approx(ang_ref, rel=1e-8)
@@ -91,7 +91,7 @@ def test_follower_load_vs_first_integral(load, length):
 
 @pytest.mark.parametrize("load", [1e-5, 1e-4, -1e-4])
 def test_follower_small_loads_linear(load):
-    ei, length = SEED_EI, 0.14
+    ei, length = PAPER_EI, 0.14
     lat, ax, ang = el.follower_load_cantilever(load, length, ei)
     assert lat == pytest.approx(load * length**3 / (3 * ei), rel=1e-6)
     assert ang == pytest.approx(load * length**2 / (2 * ei), rel=1e-6)
@@ -99,7 +99,7 @@ def test_follower_small_loads_linear(load):
 
 
 def test_follower_callable_constant_equals_float():
-    ei = SEED_EI
+    ei = PAPER_EI
     a = el.follower_load_cantilever(1.47, 0.14, ei)
     b = el.follower_load_cantilever(1.47, 0.14, lambda s: ei + 0.0 * s)
     assert b == pytest.approx(a, rel=1e-12)
@@ -108,7 +108,7 @@ def test_follower_callable_constant_equals_float():
 @pytest.mark.parametrize("k1", [0.0, 1.0, 2.5])
 def test_follower_variable_rigidity_small_load(k1):
     # unit-load method: v = ∫ Q σ² / B(σ) dσ for small loads
-    ei, length, q = SEED_EI, 0.14, 1e-5
+    ei, length, q = PAPER_EI, 0.14, 1e-5
     c = 3 * ei / length**k1
 
     def rig(s):
@@ -121,7 +121,7 @@ def test_follower_variable_rigidity_small_load(k1):
 
 
 def test_follower_stiffer_bends_less():
-    ei = SEED_EI
+    ei = PAPER_EI
     soft = el.follower_load_cantilever(1.47, 0.14, ei)[0]
     stiff = el.follower_load_cantilever(1.47, 0.14, lambda s: ei * (1 + 10 * s))[0]
     assert 0 < stiff < soft

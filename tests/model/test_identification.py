@@ -1,4 +1,4 @@
-"""Identification of k0, k1 (seed 000 §IV): round trips, pattern search, errors.
+"""Identification of k0, k1 (Rossa et al. §IV): round trips, pattern search, errors.
 
 Every expected value is computed from the forward model (``LumpedModel``) with
 known parameters, never copied from the identification's own output.
@@ -17,11 +17,11 @@ import pytest
 from needlebend import Identification, LumpedModel, Needle, identify, reachable_deflection
 from needlebend.model.identification import METHODS, PatternSearchResult, pattern_search
 
-# The seed's 18 G brachytherapy needle (E = 200 GPa, r_out 0.635 mm, r_in 0.5 mm).
-SEED_NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
+# The paper's 18 G brachytherapy needle (E = 200 GPa, r_out 0.635 mm, r_in 0.5 mm).
+PAPER_NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
 SCHEMES = ("hencky", "paper")
-MODELS = {s: LumpedModel(SEED_NEEDLE, n_links=50, scheme=s) for s in SCHEMES}
-Q = 1.47  # N, the seed's tissue tip load
+MODELS = {s: LumpedModel(PAPER_NEEDLE, n_links=50, scheme=s) for s in SCHEMES}
+Q = 1.47  # N, the paper's tissue tip load
 PREDICT_DEPTH = 0.14  # m
 MICRON = 1e-6
 
@@ -238,7 +238,7 @@ def test_pattern_search_family_and_band(scheme, k0, k1, depth):
     # arc lengths s < 1 m: s**k1 falls as k1 grows, so the same observation needs a larger k0
     assert np.all(np.diff(fk0) > 0)
 
-    depths = np.linspace(0.0, SEED_NEEDLE.length, 81)
+    depths = np.linspace(0.0, PAPER_NEEDLE.length, 81)
     lower, upper = result.tip_path_band(depths)
     path = result.tip_path(depths)
     truth = model.tip_deflection(depths, Q, k0, k1)

@@ -30,26 +30,26 @@ GAUGE_TABLE_INCH = {
 }
 
 
-def test_seed_18g_second_moment_and_rigidity(seed_needle):
-    # seed 000 §II-C: I = π(r2⁴ − r1⁴)/4 = 7.86e-14 m⁴
+def test_seed_18g_second_moment_and_rigidity(paper_needle):
+    # Rossa et al. §II-C: I = π(r2⁴ − r1⁴)/4 = 7.86e-14 m⁴
     expected_i = math.pi * (0.635e-3**4 - 0.5e-3**4) / 4
-    assert seed_needle.second_moment == pytest.approx(expected_i, rel=1e-14)
-    assert abs(seed_needle.second_moment - 7.861e-14) < 0.0005e-14  # 7.861e-14 to 4 figures
-    assert seed_needle.flexural_rigidity == pytest.approx(200e9 * expected_i, rel=1e-14)
-    assert seed_needle.flexural_rigidity == pytest.approx(0.015722, rel=1e-4)
+    assert paper_needle.second_moment == pytest.approx(expected_i, rel=1e-14)
+    assert abs(paper_needle.second_moment - 7.861e-14) < 0.0005e-14  # 7.861e-14 to 4 figures
+    assert paper_needle.flexural_rigidity == pytest.approx(200e9 * expected_i, rel=1e-14)
+    assert paper_needle.flexural_rigidity == pytest.approx(0.015722, rel=1e-4)
 
 
 def test_seed_solid_wire():
-    # seed 000 §II-C: solid wire r = 0.5 mm → I = 4.91e-14 m⁴
+    # Rossa et al. §II-C: solid wire r = 0.5 mm → I = 4.91e-14 m⁴
     wire = Needle(0.226, 200e9, 0.5e-3)
     assert wire.inner_radius == 0.0
     assert wire.second_moment == pytest.approx(math.pi * 0.5e-3**4 / 4, rel=1e-14)
     assert abs(wire.second_moment - 4.91e-14) < 0.005e-14
 
 
-def test_needle_is_frozen(seed_needle):
+def test_needle_is_frozen(paper_needle):
     with pytest.raises(dataclasses.FrozenInstanceError):
-        seed_needle.length = 0.3  # type: ignore[misc]
+        paper_needle.length = 0.3  # type: ignore[misc]
 
 
 @pytest.mark.parametrize("gauge", sorted(GAUGE_TABLE_INCH))
@@ -60,7 +60,7 @@ def test_from_gauge_matches_published_chart(gauge):
     assert 2 * n.outer_radius == pytest.approx(od_in * INCH, abs=1.5e-6)
     assert 2 * n.inner_radius == pytest.approx(id_in * INCH, abs=1.5e-6)
     assert n.length == 0.15
-    assert n.youngs_modulus == 200e9  # stainless, as in the seed
+    assert n.youngs_modulus == 200e9  # stainless, as in the paper
     assert n.second_moment == pytest.approx(math.pi * (n.outer_radius**4 - n.inner_radius**4) / 4, rel=1e-14)
 
 
@@ -72,10 +72,10 @@ def test_gauge_table_covers_16_to_25_and_is_ordered():
     assert all(0 < i < o for o, i in GAUGE_DIAMETERS_MM.values())
 
 
-def test_from_gauge_reproduces_seed_needle_with_explicit_bore(seed_needle):
+def test_from_gauge_reproduces_seed_needle_with_explicit_bore(paper_needle):
     n = Needle.from_gauge(18, length=0.2, inner_radius=0.5e-3)
     assert n.outer_radius == pytest.approx(0.635e-3, rel=1e-12)
-    assert n.second_moment == pytest.approx(seed_needle.second_moment, rel=1e-12)
+    assert n.second_moment == pytest.approx(paper_needle.second_moment, rel=1e-12)
 
 
 def test_from_gauge_material():

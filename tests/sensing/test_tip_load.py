@@ -1,4 +1,4 @@
-"""Tip-load identification (seed 000 §V-C, eq. 15, Table I)."""
+"""Tip-load identification (Rossa et al. §V-C, eq. 15, Table I)."""
 
 from __future__ import annotations
 
@@ -18,8 +18,8 @@ BETA = math.radians(20.0)
 
 @pytest.mark.parametrize(("p", "q"), [(1.141, 3.136), (0.536, 1.473), (0.513, 1.409)])
 def test_q_from_p_reproduces_seed_table_i(p, q):
-    # Tissues 1, 3 and 4 of seed 000 Table I. (Tissue 2's P = 0.413 N would give
-    # Q = 1.135 N, not the printed 1.369 N: that column is inconsistent in the seed.)
+    # Tissues 1, 3 and 4 of Rossa et al. Table I. (Tissue 2's P = 0.413 N would give
+    # Q = 1.135 N, not the printed 1.369 N: that column is inconsistent in the paper.)
     rec = synthetic_axial_recording(axial_force=p, friction_per_length=8.0, noise=0.0)
     t = tl.identify_trial(rec.depth, rec.force, thickness=0.02, bevel_angle=BETA)
     assert t.transverse_load == pytest.approx(q, abs=1.5e-3)

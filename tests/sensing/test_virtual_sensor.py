@@ -1,4 +1,4 @@
-"""Virtual sensor (seed 002 §II): closed forms, statics round trips, an
+"""Virtual sensor (Lehmann et al. §II): closed forms, statics round trips, an
 independently solved beam, the l_in -> 0 and pre-contact handling."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from needlebend.model.needle import Needle
 from needlebend.sensing.synthetic import DISTRIBUTIONS, synthetic_recording
 
 L = 0.2
-EI = Needle(0.2, 200e9, 0.635e-3, 0.5e-3).flexural_rigidity  # the seed's 18 G needle
+EI = Needle(0.2, 200e9, 0.635e-3, 0.5e-3).flexural_rigidity  # the paper's 18 G needle
 MODEL_NUMBERS = (1, 2, 3)
 
 
@@ -28,7 +28,7 @@ def run(force, moment, s, model, c=0.0, exact=False, **kw):
 
 # ---------------------------------------------------------------------- closed forms
 def test_seed_needle_second_moment_matches_paper():
-    assert EI / 200e9 == pytest.approx(7.86e-14, rel=1e-3)  # seed 002 §III
+    assert EI / 200e9 == pytest.approx(7.86e-14, rel=1e-3)  # Lehmann et al. §III
 
 
 def test_point_load_hand_value():
@@ -88,7 +88,7 @@ def test_point_variant_is_eqs_8_to_14(model):
     assert float(r.position_1) == pytest.approx(l1) and float(r.position_2) == pytest.approx(l2)
 
 
-# ---------------------------------------------------------------------- balances and the seed's sign slip
+# ---------------------------------------------------------------------- balances and the paper's sign slip
 def test_loads_satisfy_balances_1_and_2():
     rng = np.random.default_rng(3)
     fr, mr = rng.normal(0, 0.3, 50), rng.normal(0, 0.01, 50)
@@ -101,17 +101,17 @@ def test_loads_satisfy_balances_1_and_2():
 
 
 def test_seed_eqs_5_6_read_literally_violate_eq_2_and_are_the_loads_along_y():
-    """The seed's (5)–(6) as printed: F_1,t = (F_R(l_2+c) − M_R)/(l_1 − l_2), F_2,t = −F_R − F_1,t."""
+    """The paper's (5)–(6) as printed: F_1,t = (F_R(l_2+c) − M_R)/(l_1 − l_2), F_2,t = −F_R − F_1,t."""
     model, s, c = 1, 0.1, 0.01
     f1, f2 = 0.9, 0.4
     fr, mr = vs.base_reaction(f1, f2, s, model=model, needle_length=L, sensor_offset=c)
     l1, l2 = L - s + s / 3, L - s + 2 * s / 3
-    seed_f1 = (fr * (l2 + c) - mr) / (l1 - l2)
-    seed_f2 = -fr - seed_f1
+    paper_f1 = (fr * (l2 + c) - mr) / (l1 - l2)
+    seed_f2 = -fr - paper_f1
     # literal reading breaks the force balance (2): F_1 − F_2 = F_R
-    assert abs((seed_f1 - seed_f2) - fr) > 0.1
+    assert abs((paper_f1 - seed_f2) - fr) > 0.1
     # they are the loads as components along +y: f_1 = −F_1, f_2 = +F_2
-    assert seed_f1 == pytest.approx(-f1, rel=1e-12)
+    assert paper_f1 == pytest.approx(-f1, rel=1e-12)
     assert seed_f2 == pytest.approx(f2, rel=1e-12)
     r = run(fr, mr, s, model, c)
     assert float(r.load_1) == pytest.approx(f1, rel=1e-12)
@@ -213,7 +213,7 @@ def test_exact_variant_matches_solve_bvp(model, s):
     exact = run(fr, mr, s, model, c, exact=True)
     point = run(fr, mr, s, model, c, exact=False)
     assert float(exact.tip_deflection) == pytest.approx(truth, rel=1e-7, abs=1e-10)
-    # and the seed's point-load substitution is measurably different
+    # and the paper's point-load substitution is measurably different
     assert abs(float(point.tip_deflection) - truth) > 1e-5
 
 

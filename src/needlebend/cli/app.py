@@ -130,7 +130,7 @@ def cli():
 @click.option("--load-n", type=float, help="Tip load normal to the unbent needle, N.")
 @click.option("--mass-g", type=float, help="Hung mass, g (load = m·g).")
 def free_space(load_n, mass_g, as_json, **needle_opts):
-    """Tip deflection of the needle in air under a hung mass (seed §II, Fig. 3)."""
+    """Tip deflection of the needle in air under a hung mass (Rossa et al. §II, Fig. 3)."""
     model = build_model(**needle_opts)
     if (load_n is None) == (mass_g is None):
         raise click.UsageError("give exactly one of --load-n or --mass-g")
@@ -324,7 +324,7 @@ def demo(plot, force, as_json):
     out = output_file("--plot", plot, force)
     depths = parse_depths_mm(f"0:{example['predict_to_mm']}:10", nd["length_mm"])
     observation = [(obs["depth_mm"] / 1e3, obs["tip_deflection_mm"] / 1e3)]
-    seed_like = identify(model, q, observation)  # k1 free: pattern search + family
+    paper_like = identify(model, q, observation)  # k1 free: pattern search + family
     with_k1 = identify(model, q, observation, k1=example["k1_from_earlier_insertion"])
     reference = np.array(example["reference_path"]["tip_deflection_mm"])
     ref_depths = np.array(example["reference_path"]["depths_mm"])
@@ -332,12 +332,12 @@ def demo(plot, force, as_json):
         _emit_json(
             {
                 "observation": obs,
-                "pattern_search": {"k0": seed_like.k0, "k1": seed_like.k1},
+                "pattern_search": {"k0": paper_like.k0, "k1": paper_like.k1},
                 "root_with_k1": {"k0": with_k1.k0, "k1": with_k1.k1},
                 "depths_mm": _round(depths),
                 "tip_deflection_mm": _round(with_k1.tip_path(depths / 1e3) * 1e3),
-                "band_low_mm": _round(seed_like.tip_path_band(depths / 1e3)[0] * 1e3),
-                "band_high_mm": _round(seed_like.tip_path_band(depths / 1e3)[1] * 1e3),
+                "band_low_mm": _round(paper_like.tip_path_band(depths / 1e3)[0] * 1e3),
+                "band_high_mm": _round(paper_like.tip_path_band(depths / 1e3)[1] * 1e3),
             }
         )
     else:
@@ -346,7 +346,7 @@ def demo(plot, force, as_json):
             f"[bold]{example['description']}[/bold]\n"
             f"observed: {obs['tip_deflection_mm']:.3f} mm at {obs['depth_mm']:g} mm depth, Q = {q:g} N"
         )
-        _report(seed_like, depths, False, None, title="1. k0 and k1 from the one observation (seed's pattern search)")
+        _report(paper_like, depths, False, None, title="1. k0 and k1 from the one observation (the paper's pattern search)")
         _report(with_k1, depths, False, None, title=f"2. k0 alone, k1 = {with_k1.k1:g} from an earlier insertion")
         err = with_k1.tip_path(ref_depths / 1e3) * 1e3 - reference
         console.print(f"reference path: max |error| of prediction 2 = {np.max(np.abs(err)):.4f} mm")
@@ -354,7 +354,7 @@ def demo(plot, force, as_json):
         from ..plotting import plot_identification
 
         plot_identification(
-            seed_like, out, depths, reference=(ref_depths, reference), with_k1=with_k1,
+            paper_like, out, depths, reference=(ref_depths, reference), with_k1=with_k1,
         )
         if not as_json:
             Console().print(f"figure written to {out}")

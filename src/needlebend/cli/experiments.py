@@ -51,7 +51,7 @@ def _out_folder(path: str, force: bool, flag: str = "--out") -> Path:
 
 
 @click.command("simulate")
-@click.option("--preset", type=click.Choice(sorted(PRESETS)), required=True, help="Tissue preset (seed 000's four tissues).")
+@click.option("--preset", type=click.Choice(sorted(PRESETS)), required=True, help="Tissue preset (Rossa et al.'s four tissues).")
 @click.option("--insertions", type=int, default=10, show_default=True, help="Number of insertions, 1–1000.")
 @click.option("--out", "out", type=str, required=True, help="Dataset folder to create.")
 @click.option("--seed", type=int, default=1, show_default=True, help="Seed of the random generator.")
@@ -127,7 +127,7 @@ def check_cmd(dataset):
 @click.option("--scheme", type=click.Choice(["hencky", "paper"]), default="hencky", show_default=True)
 @click.option("--force", is_flag=True, help="Replace the report in a non-empty --out folder.")
 def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n, n_links, scheme, force):
-    """Run the seeds' evaluation protocol and write a Markdown + HTML report."""
+    """Run the papers' evaluation protocol and write a Markdown + HTML report."""
     from ..experiments.evaluation import EvaluationSettings, evaluate
     from ..experiments.report import write_report
 
@@ -250,8 +250,8 @@ def demo_chain_cmd(plot, force, as_json, preset, seed, sampled_depth_mm, keep):
                   f"tracked: needle found in {100 * r.found_fraction:.0f} % of the frames, "
                   f"error median {np.nanmedian(np.abs(tr_err)):.3f} mm, max {np.nanmax(np.abs(tr_err)):.3f} mm\n"
                   f"identified from the frame at {r.observation[0] * 1e3:g} mm (tracked {r.observation[1] * 1e3:.3f} mm),\n"
-                  f"  Q = {r.tip_load:.4g} N (seed Table I):\n"
-                  f"  seed's pattern search k0 = {res.k0:.5g}, k1 = {res.k1:.4g}")
+                  f"  Q = {r.tip_load:.4g} N (Rossa et al. Table I):\n"
+                  f"  the paper's pattern search k0 = {res.k0:.5g}, k1 = {res.k1:.4g}")
     table = Table(title=f"tip deflection, frames → tracked → predicted from one frame ({preset})")
     for c in ("depth (mm)", "truth (mm)", "tracked (mm)", "predicted (mm)", "error (mm)"):
         table.add_column(c, justify="right")

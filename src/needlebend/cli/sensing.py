@@ -100,12 +100,12 @@ def _console():
 # ---------------------------------------------------------------------- virtual-sensor
 @click.command("virtual-sensor")
 @click.argument("recording", metavar="RECORDING.csv")
-@click.option("--model", "model", metavar="1|2|3", help="Load model of seed 002 §II (1: two triangles, 2: triangle + tip, 3: uniform + tip).")
+@click.option("--model", "model", metavar="1|2|3", help="Load model of Lehmann et al. §II (1: two triangles, 2: triangle + tip, 3: uniform + tip).")
 @needle_options
 @click.option("--sensor-offset-mm", default="0", show_default=True, help="c: needle base to sensor origin, mm.")
 @click.option("--smooth", "smooth_window", default=None, metavar="WINDOW", help="Savitzky–Golay window (odd, samples) for force and moment.")
 @click.option("--smooth-order", default="2", show_default=True, help="Savitzky–Golay polynomial order.")
-@click.option("--exact-loads", is_flag=True, help="Deflection of the distributed loads, not the seed's point loads.")
+@click.option("--exact-loads", is_flag=True, help="Deflection of the distributed loads, not the paper's point loads.")
 @click.option("--flip-force", is_flag=True, help="Negate force_y_n (sensor mounted the other way).")
 @click.option("--flip-moment", is_flag=True, help="Negate moment_x_nm (sensor mounted the other way).")
 @click.option("--tare/--no-tare", default=None, help="Remove the mean of the pre-contact samples (default: if there are any).")
@@ -119,7 +119,7 @@ def virtual_sensor_cmd(
     recording, model, gauge, length_mm, r_out_mm, r_in_mm, youngs_gpa, material, sensor_offset_mm, smooth_window, smooth_order,
     exact_loads, flip_force, flip_moment, tare, columns, min_inserted_mm, as_json, out_path, plot_path, overwrite,
 ):
-    """Tip deflection from the force/torque sensor at the needle base (seed 002)."""
+    """Tip deflection from the force/torque sensor at the needle base (Lehmann et al.)."""
     if model is None:
         raise click.UsageError("--model must be one of 1, 2, 3 (got nothing)")
     if str(model).strip() not in ("1", "2", "3"):
@@ -293,7 +293,7 @@ def _plot_virtual_sensor(path, rec, res, m, exact):
 @click.option("--column", "columns", multiple=True, metavar="NAME=HEADER[*SCALE]", help="Map a canonical column to the file's header.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def tip_load_cmd(recordings, thickness_mm, bevel_deg, exit_depth_mm, plateau_margin_mm, flip_force, tare, columns, as_json):
-    """Transverse tip load Q from axial force through a thin sample (seed 000 §V-C, eq. 15)."""
+    """Transverse tip load Q from axial force through a thin sample (Rossa et al. §V-C, eq. 15)."""
     if not recordings:
         raise click.UsageError("AXIAL.csv must be given at least once (got no recording)")
     if thickness_mm is None:
@@ -359,7 +359,7 @@ def tip_load_cmd(recordings, thickness_mm, bevel_deg, exit_depth_mm, plateau_mar
             f"{t.transverse_load:.3f}",
         )
     con.print(tab)
-    res = Table(title=f"mean of {summary.n_trials} (seed 000 Table I)", show_header=False)
+    res = Table(title=f"mean of {summary.n_trials} (Rossa et al. Table I)", show_header=False)
     res.add_column("", style="bold")
     res.add_column("", justify="right")
     res.add_row("friction b [N/mm]", f"{summary.friction_per_length / 1e3:.4f}")

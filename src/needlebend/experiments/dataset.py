@@ -34,8 +34,8 @@ column                     required  meaning
 ``us_tip_deflection_mm``   no        tip deflection from a transverse probe following the tip,
                                      when ``tip_deflection_mm`` comes from another source
 ``camera_tip_deflection_mm`` no      tip deflection from a longitudinal camera, likewise
-``force_y_n``              no        lateral force F_R at the base sensor, N (seed 002 eq. 2)
-``moment_x_nm``            no        moment M_R at the sensor origin, N·m (seed 002 eq. 1)
+``force_y_n``              no        lateral force F_R at the base sensor, N (Lehmann et al. eq. 2)
+``moment_x_nm``            no        moment M_R at the sensor origin, N·m (Lehmann et al. eq. 1)
 ``axial_force_n``          no        axial force at the base, N, positive against insertion
 ``time_s``                 no        s, strictly increasing
 ``*_image``                no        the frame's image: a path relative to the folder, or

@@ -1,14 +1,14 @@
-r"""The seeds' evaluation protocol on a dataset (:mod:`needlebend.experiments.dataset`).
+r"""The papers' evaluation protocol on a dataset (:mod:`needlebend.experiments.dataset`).
 
 Everything is computed against a *reference* deflection: the truth when the
 dataset has it (``true_tip_deflection_mm``, simulations), the measured
-deflection otherwise (as the seeds do: their errors are against camera or
+deflection otherwise (as the papers do: their errors are against camera or
 ultrasound measurements). The estimator is the lumped model
 (:class:`needlebend.LumpedModel`, n = 50 links by default) with the tip load
-Q identified from the thin-sample recordings (seed 000 §V-C, Table I: the
+Q identified from the thin-sample recordings (Rossa et al. §V-C, Table I: the
 mean over all the dataset's recordings), or given.
 
-Errors (seed 000 §VI)
+Errors (Rossa et al. §VI)
 ---------------------
 For one insertion and one identification, e(d) = v̂(d) − v_ref(d) over the
 frames 0 < d ≤ d_end (d_end the final depth):
@@ -17,16 +17,16 @@ frames 0 < d ≤ d_end (d_end the final depth):
     ε_{max} = \max_d |e(d)|, \qquad ε_{mean} = \frac{1}{m}\sum_d |e(d)|, \qquad
     ε_{end} = |e(d_{end})|,
 
-and over the T insertions of a tissue the seed's ε_v = (1/T) Σ_t ε_max,t and
+and over the T insertions of a tissue the paper's ε_v = (1/T) Σ_t ε_max,t and
 ε_d = (1/T) Σ_t ε_mean,t, each with its standard deviation (ddof = 1). (The
-seed's ε_d sums from j = n − i_end to m; we read it as the mean over all
+the paper's ε_d sums from j = n − i_end to m; we read it as the mean over all
 inserted depths, which is what its Fig. 11 row 3 shows.)
 
 The protocols
 -------------
 ``fig11``
     Sampled depth D (80 mm): per insertion, identify (k0, k1) from the one
-    measured deflection at D by the seed's pattern search (Algorithm 1, eq. 14),
+    measured deflection at D by the paper's pattern search (Algorithm 1, eq. 14),
     predict the whole path (past and future), error versus depth; the mean and
     standard deviation of the error over the insertions; the identified
     needle–tissue stiffness K + T_k along the needle.
@@ -35,15 +35,15 @@ The protocols
     standard deviations over insertions; the smallest D from which on ε_v
     (and ε_d) stays below 2 mm and below 1 mm, also as a fraction of d_end.
 ``table2``
-    Over the sweep's D >= 50 mm and all insertions (the seed: "for a depth
+    Over the sweep's D >= 50 mm and all insertions (the paper: "for a depth
     higher than 50 mm"): mean and standard deviation of k0, k1, ε_max,
     ε_mean, ε_end.
-``transfer`` (seed 000 §VII)
+``transfer`` (Rossa et al. §VII)
     Calibrate (k0, k1) by least squares on every measured frame of the first
     insertion (d >= 10 mm, v > 0) and predict each later insertion with no
     data of its own.
-``virtual_sensor`` (seed 002 Table I)
-    Each load model (1–3, the seed's point loads) on the base force and
+``virtual_sensor`` (Lehmann et al. Table I)
+    Each load model (1–3, the paper's point loads) on the base force and
     moment (Savitzky–Golay smoothed, order 2), per insertion; MAE over
     0 < d <= 60 mm and <= 120 mm, |δ̄| and σ/√n of the reference at that depth
     (:func:`needlebend.experiments.metrics.table_one`).
@@ -134,7 +134,7 @@ class EvaluationSettings:
     smoothing_window : int
         Savitzky–Golay window (frames) for the virtual sensor's force and moment; 1 for none.
     table1_depths : tuple of float
-        Seed 002 Table I depths, m.
+        Lehmann et al. Table I depths, m.
     """
 
     sampled_depth: float = 0.080
@@ -305,7 +305,7 @@ def _tip_load(ds: Dataset, st: EvaluationSettings) -> tuple[float, str, float]:
         if beta is None:
             raise ValueError("needle.bevel_angle_deg is needed to turn the thin-sample axial force into Q = P/tan β")
         summary = identify_tip_load(recs, thickness=thin["thickness_mm"] * 1e-3, bevel_angle=beta)
-        return summary.transverse_load, f"thin-sample recordings ({len(recs)} trials, seed 000 eq. 15)", summary.transverse_load_std
+        return summary.transverse_load, f"thin-sample recordings ({len(recs)} trials, Rossa et al. eq. 15)", summary.transverse_load_std
     q = ds.metadata["tissue"].get("tip_load_n")
     if q is None:
         raise ValueError("the tip load is unknown: give it (--tip-load-n), tissue.tip_load_n in metadata.json, "
@@ -503,7 +503,7 @@ def image_chain(ds: Dataset, insertion: int | str = 0, column: str = "us_image",
     :func:`needlebend.imaging.transverse.track` from the unbent axis (``axis_mm``);
     the lateral offset is the tip deflection. (k0, k1) are identified from the
     tracked deflection at ``sampled_depth`` (the nearest tracked frame within
-    ``window``) by the seed's pattern search, or k0 alone when ``k1`` is
+    ``window``) by the paper's pattern search, or k0 alone when ``k1`` is
     given; the path is predicted at every frame depth and compared with the
     truth ``true_tip_deflection_mm``.
 
@@ -516,7 +516,7 @@ def image_chain(ds: Dataset, insertion: int | str = 0, column: str = "us_image",
     sampled_depth : float
         m.
     tip_load : float, optional
-        Q, N; default the metadata's ``tissue.tip_load_n`` (seed 000 Table I for the presets).
+        Q, N; default the metadata's ``tissue.tip_load_n`` (Rossa et al. Table I for the presets).
     k1 : float, optional
     n_links : int
     scheme : str
@@ -697,7 +697,7 @@ def evaluate(ds: Dataset, settings: EvaluationSettings | None = None, progress=N
                 "rows": transfer_rows,
                 "summary": {k: _stats([r[k] for r in transfer_rows]) for k in ("max_error", "mean_error", "end_error")}}
 
-    # ---- seed 002 Table I
+    # ---- Lehmann et al. Table I
     vs_rows = []
     vs_est = {m: [] for m in (1, 2, 3)}
     for ins, (ref, _) in zip(inserts, refs):

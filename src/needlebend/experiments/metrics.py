@@ -1,6 +1,6 @@
 """Error metrics and trial statistics shared by every evaluation.
 
-Errors follow seed 002 (Fig. 3, Table I): the error of an estimate δ̂ against
+Errors follow Lehmann et al. (Fig. 3, Table I): the error of an estimate δ̂ against
 the truth (measurement) δ is δ − δ̂; MAE = (1/k) Σ |δ_i − δ̂_i| over the k
 samples considered. Trial statistics are the mean and the standard error
 σ/√n, σ the sample standard deviation (ddof = 1) over n runs.
@@ -44,13 +44,13 @@ def _pair(estimate, truth) -> tuple[np.ndarray, np.ndarray]:
 
 
 def mae(estimate, truth) -> float:
-    """Mean absolute error (1/k) Σ |δ_i − δ̂_i| (seed 002, §III)."""
+    """Mean absolute error (1/k) Σ |δ_i − δ̂_i| (Lehmann et al., §III)."""
     e, t = _pair(estimate, truth)
     return float(np.mean(np.abs(t - e)))
 
 
 def max_error(estimate, truth) -> float:
-    """Largest absolute error max |δ_i − δ̂_i| (seed 000 §VI, ε_v)."""
+    """Largest absolute error max |δ_i − δ̂_i| (Rossa et al. §VI, ε_v)."""
     e, t = _pair(estimate, truth)
     return float(np.max(np.abs(t - e)))
 
@@ -95,7 +95,7 @@ def value_at_depth(values, depth, at: float) -> float:
 
 
 def error_at_depth(estimate, truth, depth, at: float) -> float:
-    """Signed error δ − δ̂ where the depth first reaches ``at`` (seed 002 Table I)."""
+    """Signed error δ − δ̂ where the depth first reaches ``at`` (Lehmann et al. Table I)."""
     e, t = _pair(estimate, truth)
     return value_at_depth(t - e, depth, at)
 
@@ -121,7 +121,7 @@ class TrialStatistics:
 
 
 def mean_and_standard_error(values) -> TrialStatistics:
-    """Mean, σ (ddof = 1) and standard error σ/√n over trials (seed 002 Table I)."""
+    """Mean, σ (ddof = 1) and standard error σ/√n over trials (Lehmann et al. Table I)."""
     x = np.asarray(values, dtype=float).ravel()
     if x.size == 0:
         raise ValueError("values must hold at least one trial (got 0)")
@@ -137,7 +137,7 @@ def mean_and_standard_error(values) -> TrialStatistics:
 
 @dataclass(frozen=True)
 class TableOneEntry:
-    """One cell group of seed 002 Table I: a model at one depth over n trials.
+    """One cell group of Lehmann et al. Table I: a model at one depth over n trials.
 
     Attributes
     ----------
@@ -161,7 +161,7 @@ class TableOneEntry:
 
 
 def table_one(estimates: Sequence, truths: Sequence, depths: Sequence, at: float) -> TableOneEntry:
-    """Seed 002 Table I statistics of one model at one depth over trials.
+    """Lehmann et al. Table I statistics of one model at one depth over trials.
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
-r"""Tissue presets patterned on seed 000's four tissues, and trial-to-trial variability.
+r"""Tissue presets patterned on Rossa et al.'s four tissues, and trial-to-trial variability.
 
-Each preset describes a population of insertions of the seed's 18 G
+Each preset describes a population of insertions of the paper's 18 G
 brachytherapy needle (L = 200 mm, E = 200 GPa, r_out = 0.635 mm,
 r_in = 0.5 mm, bevel β = 20°) to 140 mm into one tissue; :func:`sample_tissue`
 draws one insertion's tissue from it with a seeded :class:`numpy.random.Generator`.
@@ -8,9 +8,9 @@ draws one insertion's tissue from it with a seeded :class:`numpy.random.Generato
 Tip loads
 ---------
 The mean transverse load Q̄ and its trial standard deviation σ_Q are the
-seed's Table I (3.136 ± 0.234, 1.369 ± 0.079, 1.473 ± 0.248 and
+the paper's Table I (3.136 ± 0.234, 1.369 ± 0.079, 1.473 ± 0.248 and
 1.409 ± 0.318 N); each insertion draws Q ~ N(Q̄, σ_Q) (truncated at
-Q̄/4). The axial tip force is P = Q·tan β, as the seed's Q = P/tan β says (its
+Q̄/4). The axial tip force is P = Q·tan β, as the paper's Q = P/tan β says (its
 Table I P values follow from its Q for every tissue but plastisol, where
 0.413 N would give Q = 1.135 N).
 
@@ -21,24 +21,24 @@ makes the tip cut a circle of curvature κ = Q/(EI·β), β = (k/4EI)^{1/4} (R4)
 so the deflection at 140 mm scales as Q·k^{-1/4}. The modulus k of each
 preset was chosen so that the mean tip deflection at 140 mm of the *nominal*
 tissue (Q = Q̄, no variability) is the preset's ``target_deflection``:
-5 mm (gelatin), 4 mm (plastisol), 3 mm (biological: the seed's largest
+5 mm (gelatin), 4 mm (plastisol), 3 mm (biological: the paper's largest
 radius of curvature) and 4 mm (two layers) — "a few millimetres", as the
-seed's figures show. :func:`calibrate_foundation` does it (a root solve on
+the paper's figures show. :func:`calibrate_foundation` does it (a root solve on
 log k, started from (R4) with κ = 2δ/d²), ``python -m needlebend.experiments.presets``
 reprints the values, and a test checks that the stored moduli still hit the
 targets.
 
 The moduli that come out (3·10⁸–2.4·10⁹ N/m²) are 10⁴–10⁵ times what a Winkler
-foundation of the seed's 25–55 kPa phantoms would have (k ≈ E). With
-realistic moduli the seed's tip loads would bend the needle tens of
-millimetres (k^{-1/4} = 10⁴^{-1/4} → 10× more); the seed's "few mm" and its
+foundation of the paper's 25–55 kPa phantoms would have (k ≈ E). With
+realistic moduli the paper's tip loads would bend the needle tens of
+millimetres (k^{-1/4} = 10⁴^{-1/4} → 10× more); the paper's "few mm" and its
 Q = P/tan β of a few newtons are consistent only with a much stiffer
 effective foundation (or a much smaller effective Q). The presets keep the
-seed's loads and deflections and let k absorb the difference.
+the paper's loads and deflections and let k absorb the difference.
 
 Variability (per insertion)
 ---------------------------
-* Q ~ N(Q̄, σ_Q) per layer (the seed's σ), P = Q·tan β.
+* Q ~ N(Q̄, σ_Q) per layer (the paper's σ), P = Q·tan β.
 * k multiplied by a log-normal factor of coefficient of variation
   ``stiffness_cv`` (different phantom batches, temperature).
 * Biological tissue: a further log-normal random field along the depth,
@@ -48,7 +48,7 @@ Variability (per insertion)
 
 Measurement
 -----------
-The phantoms are measured by a camera (seed 000 §V-A: tissues 1–2), the
+The phantoms are measured by a camera (Rossa et al. §V-A: tissues 1–2), the
 biological tissues by transverse ultrasound (tissues 3–4). Without images
 (the default of ``simulate``) this is a noise model: Gaussian noise of
 ``noise_std`` on the true tip deflection, rounded to the ``pixel_spacing``,
@@ -72,7 +72,7 @@ from ..model.needle import Needle
 
 __all__ = [
     "PRESETS",
-    "SEED_NEEDLE",
+    "PAPER_NEEDLE",
     "BEVEL_ANGLE",
     "LayerSpec",
     "MeasurementSpec",
@@ -82,9 +82,9 @@ __all__ = [
     "sample_tissue",
 ]
 
-#: Seed 000 §II-C: the 18 G brachytherapy needle (K = 3.93 N·m/rad at n = 50 needs L = 200 mm).
-SEED_NEEDLE = Needle(0.200, 200e9, 0.635e-3, 0.5e-3)
-#: Seed 000 §V-C: bevel angle β.
+#: Rossa et al. §II-C: the 18 G brachytherapy needle (K = 3.93 N·m/rad at n = 50 needs L = 200 mm).
+PAPER_NEEDLE = Needle(0.200, 200e9, 0.635e-3, 0.5e-3)
+#: Rossa et al. §V-C: bevel angle β.
 BEVEL_ANGLE = math.radians(20.0)
 
 
@@ -100,7 +100,7 @@ class LayerSpec:
     foundation_modulus : float
         Nominal k, N/m².
     tip_load : float
-        Mean Q̄, N (seed 000 Table I).
+        Mean Q̄, N (Rossa et al. Table I).
     tip_load_std : float
         Trial standard deviation σ_Q, N (Table I).
     friction : float
@@ -171,7 +171,7 @@ class Preset:
     measurement: MeasurementSpec
     thin_sample_layer: int = 0
     friction_cv: float = 0.10
-    needle: Needle = SEED_NEEDLE
+    needle: Needle = PAPER_NEEDLE
     bevel_angle: float = BEVEL_ANGLE
     final_depth: float = 0.140
     depth_step: float = 1e-3
@@ -184,7 +184,7 @@ class Preset:
 
     @property
     def tip_load(self) -> float:
-        """Q̄ of the thin-sample layer (the seed's Table I value of the tissue), N."""
+        """Q̄ of the thin-sample layer (the paper's Table I value of the tissue), N."""
         return self.layers[self.thin_sample_layer].tip_load
 
     @property

@@ -226,7 +226,7 @@ def write_report(ev: Evaluation, out, *, force: bool = False, command: str = "",
                           "bias (mm)", "RMS (mm)"],
                          [[f"`{r[0]}`", f"`{r[1]}`" if r[1] else "–", r[2], r[3]] + [_fmt(v) for v in r[4:]] for r in meas_rows]), ""]
     md += ["## Fig. 11 — one image at the sampled depth", "",
-           f"Sampled depth D = {ev.fig11['sampled_depth'] * 1e3:g} mm; (k0, k1) by the seed's pattern search.", "",
+           f"Sampled depth D = {ev.fig11['sampled_depth'] * 1e3:g} mm; (k0, k1) by the paper's pattern search.", "",
            "![fig11](fig11.png)", "",
            _md_table(["insertion", "k0", "k1", "max error (mm)", "mean error (mm)", "error at final depth (mm)"],
                      [[r["id"], _fmt(r["k0"], 4), _fmt(r["k1"], 4), _fmt(_mm(r["errors"].max)), _fmt(_mm(r["errors"].mean)),
@@ -247,7 +247,7 @@ def write_report(ev: Evaluation, out, *, force: bool = False, command: str = "",
            f"Least squares on every measured frame of insertion {tr['calibrated_on']}: k0 = {_fmt(tr['k0'], 4)}, k1 = {_fmt(tr['k1'], 4)}.", "",
            _md_table(["insertion", "max error (mm)", "mean error (mm)", "error at final depth (mm)"],
                      [[r["id"], _fmt(_mm(r["max_error"])), _fmt(_mm(r["mean_error"])), _fmt(_mm(r["end_error"]))] for r in tr["rows"]]), ""]
-    md += ["## Seed 002 Table I — virtual sensor", ""]
+    md += ["## Lehmann et al. Table I — virtual sensor", ""]
     if ev.virtual_sensor:
         md += [_md_table(["model", "depth (mm)", "MAE (mm)", "|δ̄| (mm)", "σ/√n (mm)", "n"],
                          [[r["model"], _fmt(_mm(r["depth"]), 0), _fmt(_mm(r["mae"])), _fmt(_mm(r["mean_abs_deflection"])),

@@ -7,10 +7,10 @@ r"""Simulated insertion experiments, written in the dataset format.
 
 * the true tip path and needle shapes (``truth/<id>.npz``, column
   ``true_tip_deflection_mm``),
-* the base force and moment at the sensor, in seed 002's convention, and the
+* the base force and moment at the sensor, in Lehmann et al.'s convention, and the
   axial force, with sensor noise (``force_y_n``, ``moment_x_nm``,
   ``axial_force_n``),
-* an axial-force recording through a thin sample (seed 000 §V-C) made with
+* an axial-force recording through a thin sample (Rossa et al. §V-C) made with
   the same tip loads, for tip-load identification (``axial/<id>.csv``,
   :func:`needlebend.sensing.synthetic.synthetic_axial_recording`),
 * the "measured" tip deflection ``tip_deflection_mm`` and the shaft offset
@@ -144,14 +144,14 @@ _PROBE_SPEC = MeasurementSpec("ultrasound", noise_std=0.15e-3, pixel_spacing=0.1
 
 @dataclass(frozen=True)
 class ThinSample:
-    """The thin-sample experiment of seed 000 §V-C.
+    """The thin-sample experiment of Rossa et al. §V-C.
 
     Attributes
     ----------
     thickness : float
-        d_1, m (the seed does not give it; 20 mm here).
+        d_1, m (the paper does not give it; 20 mm here).
     needle_length : float
-        m (the seed shortens the needle to 90 mm).
+        m (the paper shortens the needle to 90 mm).
     speed, rate, noise : float
         m/s, Hz, N.
     """

@@ -39,7 +39,7 @@ Loads
   .. math:: F_{tip} = Q\,(-\sin\theta_L, \cos\theta_L) - P\,(\cos\theta_L, \sin\theta_L),     (R2)
 
   Q the transverse component, P the axial one (P = Q·tan β for bevel angle β,
-  seed 000 §V-C), both those of the layer the tip is in and ramped in over
+  Rossa et al. §V-C), both those of the layer the tip is in and ramped in over
   the first ``engagement_depth`` of the insertion (∝ depth² at contact). ``tip_force="dead"`` keeps
   the direction fixed, F = (−P, Q) (for the beam-column oracle).
 * **Cut-path elastic foundation** (Winkler springs, per unit length of shaft
@@ -356,17 +356,17 @@ class Insertion:
         return self.tip_lateral
 
     def sensor_force(self) -> np.ndarray:
-        """Lateral force F_R at a base sensor, N, in seed 002's convention (eq. 2).
+        """Lateral force F_R at a base sensor, N, in Lehmann et al.'s convention (eq. 2).
 
         F_R = F_1 − F_2 is the net lateral load *against* the bending: −n_y(0).
         """
         return -self.base_lateral_load
 
     def sensor_moment(self, offset: float = 0.0) -> np.ndarray:
-        """Moment M_R at a sensor origin ``offset`` (m) behind the clamp, N·m, seed 002 eq. (1).
+        """Moment M_R at a sensor origin ``offset`` (m) behind the clamp, N·m, Lehmann et al. eq. (1).
 
         M_R = −(m(0) + c·n_y(0)): the moment of the loads about the sensor
-        origin, with the sign of seed 002's balance.
+        origin, with the sign of Lehmann et al.'s balance.
         """
         return -(self.base_moment + float(offset) * self.base_lateral_load)
 

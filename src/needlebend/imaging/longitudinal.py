@@ -1,6 +1,6 @@
 r"""Needle segmentation in longitudinal images: camera behind a phantom, or a longitudinal US plane.
 
-Seed 002 §III (Figs. 4–5) and seed 000 §V-A: contrast enhancement, a Wiener
+Lehmann et al. §III (Figs. 4–5) and Rossa et al. §V-A: contrast enhancement, a Wiener
 noise filter, Sobel edges, candidate pixels, a RANSAC fit of a second-order
 polynomial, and the tip where the arc length of the fitted curve from the
 entry point equals the inserted length known from the insertion robot:
@@ -16,7 +16,7 @@ size. Steps, one function each:
    dark needle (camera) the filtered image is inverted so that the needle is
    bright in both polarities. ``polarity="auto"`` runs steps 3–4 for both and
    keeps the one whose needle curve scores higher.
-3. :func:`candidate_points` -- the needle's contour "filled" (seed 002): Sobel
+3. :func:`candidate_points` -- the needle's contour "filled" (Lehmann et al.): Sobel
    edges above a threshold, closed over the needle's width, holes filled, kept
    where brighter than the local background, pieces shorter than
    ``min_extent_m`` dropped; each column's runs of such pixels give one point,
@@ -315,7 +315,7 @@ def candidate_points(
 
     Edge pixels (Sobel above the larger of its Otsu threshold and the
     ``edge_percentile``) are closed over the needle's radius and the holes of
-    the closed contour filled (seed 002's "contour filled"); pixels
+    the closed contour filled (Lehmann et al.'s "contour filled"); pixels
     brighter than the local mean (a box of 8 radii) are kept, and connected
     pieces shorter than ``min_extent_px`` along the rows (speckle, small
     echoes) are dropped.
@@ -584,7 +584,7 @@ def _arc_table(model: QuadraticModel, u0: float, u1: float, step: float = 0.25):
 
 
 def arc_length_tip(model: QuadraticModel, u_entry: float, direction: float, length_px: float, extent: int) -> float:
-    """The ``u`` at which the arc length from ``u_entry`` equals ``length_px`` (seed 002 §III).
+    """The ``u`` at which the arc length from ``u_entry`` equals ``length_px`` (Lehmann et al. §III).
 
     Raises ValueError if that point lies beyond the image (``extent`` px).
     """

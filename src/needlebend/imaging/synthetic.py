@@ -2,7 +2,7 @@ r"""Synthetic needle images with a known truth, for tests, demos and benchmarks.
 
 Two generators, both documented own models (no acoustic field simulation):
 
-Transverse B-mode (the needle's cross-section, seed 000 §V-A, Fig. 8b)
+Transverse B-mode (the needle's cross-section, Rossa et al. §V-A, Fig. 8b)
 -----------------------------------------------------------------------
 The image is the log-compressed envelope of a complex baseband field
 

@@ -1,11 +1,11 @@
 r"""Needle tracking in transverse (axial) ultrasound: the needle's cross-section.
 
-Seed 000 §V-A, Fig. 8(b): in frame ``j`` a square region of interest (ROI)
+Rossa et al. §V-A, Fig. 8(b): in frame ``j`` a square region of interest (ROI)
 ten needle radii wide is centred on the needle position of frame ``j - 1``;
 an ``imadjust``-like intensity stretch saturates the tails
 (:func:`skimage.exposure.rescale_intensity` between the 1st and 99th
 percentiles); a threshold keeps the candidate pixels; the needle is their
-centroid. :func:`track_seed` is exactly that, kept as the baseline.
+centroid. :func:`track_centroid` is exactly that, kept as the baseline.
 
 :func:`track` keeps those steps and adds what clinical images need:
 
@@ -20,7 +20,7 @@ centroid. :func:`track_seed` is exactly that, kept as the baseline.
    of the column profile below it (sub-pixel by a parabola through three
    samples), the centroid of the candidate pixels in that echo's rows for the
    lateral position, and reports the centre of the cross-section one needle
-   radius deeper. Seed 000 reads the deflection from the same point ("the
+   radius deeper. Rossa et al. reads the deflection from the same point ("the
    closest candidate point", Fig. 8b).
 3. *Refusing clutter.* A candidate farther than ``max_jump_radii`` radii from
    the prediction is never taken; the others are scored (step 5) by their
@@ -60,7 +60,7 @@ __all__ = [
     "Track",
     "find_needle",
     "track",
-    "track_seed",
+    "track_centroid",
     "roi_half_size_px",
 ]
 
@@ -72,7 +72,7 @@ class TrackerSettings:
     Parameters
     ----------
     roi_radii : float
-        ROI width in needle radii (seed 000: 10).
+        ROI width in needle radii (Rossa et al.: 10).
     saturate : float
         Fraction of pixels saturated at each end by the stretch (imadjust: 0.01).
     threshold : float
@@ -124,7 +124,7 @@ class TrackerSettings:
 
 @dataclass(frozen=True)
 class Track:
-    """Result of :func:`track` (or :func:`track_seed`).
+    """Result of :func:`track` (or :func:`track_centroid`).
 
     Attributes
     ----------
@@ -254,7 +254,7 @@ def _ncc(a: np.ndarray | None, b: np.ndarray | None) -> float:
 
 
 def _candidates(frame, window, r_px, settings: TrackerSettings, box, max_candidates: int = 8) -> list[_Candidate]:
-    """The seed's stretch and threshold in the window, then one candidate per bright echo.
+    """The paper's stretch and threshold in the window, then one candidate per bright echo.
 
     Candidate echoes are the local maxima of the stretched window smoothed
     over an echo-sized box (about 1.2 x 0.5 needle radii) whose box holds
@@ -263,7 +263,7 @@ def _candidates(frame, window, r_px, settings: TrackerSettings, box, max_candida
     the depth is the maximum of the column profile through it (parabola
     through three samples); the lateral position is the centroid of the
     candidate pixels (stretched value >= threshold) in the echo's rows within
-    one radius -- the seed's average, restricted to one echo.
+    one radius -- the paper's average, restricted to one echo.
     """
     from skimage.feature import peak_local_max
 
@@ -629,7 +629,7 @@ def track(
     )
 
 
-def track_seed(
+def track_centroid(
     frames,
     pixel_spacing_m,
     start_px,
@@ -638,7 +638,7 @@ def track_seed(
     threshold: float = 0.75,
     roi_radii: float = 10.0,
 ) -> Track:
-    """The seed's tracker exactly (seed 000 §V-A), the baseline for :func:`track`.
+    """The paper's tracker exactly (Rossa et al. §V-A), the baseline for :func:`track`.
 
     ROI ``roi_radii`` radii wide around the previous position, imadjust-like
     stretch, threshold, centroid of all candidate pixels. No gating, no

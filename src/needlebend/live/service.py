@@ -37,7 +37,7 @@ surface (as ``probe_image``): frames before the tip reaches the plane are
 ignored (status ``waiting=1``); the crossing frame is a tip observation at
 depth ``probe_depth`` and gives the first identification
 (:func:`~needlebend.model.identification.identify`: root on k0 with k1 given, else
-the seed's pattern search); later frames show the shaft's offset at the
+the paper's pattern search); later frames show the shaft's offset at the
 plane while the tip goes deeper and refine the fit
 (:func:`~needlebend.model.identification.identify_fixed_plane`). The unbent axis
 must then be given (``axis_px``): the needle is already bent when it first
@@ -739,7 +739,7 @@ class LiveConfig:
     ----------
     model : LumpedModel
     tip_load : float
-        Q, N (from the thin-sample experiment, seed 000 §V-C).
+        Q, N (from the thin-sample experiment, Rossa et al. §V-C).
     k1 : float or None
         Known tissue exponent; None fits it too once two observations exist.
     final_depth : float
@@ -775,9 +775,9 @@ class LiveConfig:
     queue_frames : int
         Frames waiting for processing; older ones are dropped.
     force_index, moment_index : int
-        Entries of the force/torque vector used as F_R and M_R (seed 002).
+        Entries of the force/torque vector used as F_R and M_R (Lehmann et al.).
     sensor_offset : float
-        c, m (seed 002).
+        c, m (Lehmann et al.).
     tracker : TrackerSettings
     probe : {"follow", "fixed"}
         The probe follows the tip, or is held at the plane ``probe_depth``.

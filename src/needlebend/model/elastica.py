@@ -11,7 +11,7 @@ tip; Θ the tangent angle; loads act along +lateral. SI units.
     by shooting. Known values: for PL²/EI = 1, 2, 10 the tip deflection is
     v/L = 0.30172, 0.49346, 0.81061 (Bisshopp & Drucker 1945).
 ``follower_load_cantilever``
-    Tip load Q normal to the tip tangent (seed 000, eq. 10). In the tip's frame
+    Tip load Q normal to the tip tangent (Rossa et al., eq. 10). In the tip's frame
     the problem is an initial-value problem: dψ/dσ = M/EI(σ),
     dM/dσ = Q cos ψ, ψ(0) = M(0) = 0, with ψ the angle relative to the tip.
 """

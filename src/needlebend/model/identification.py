@@ -1,4 +1,4 @@
-r"""Identification of the tissue parameters k0, k1 (seed 000, §IV, Algorithm 1).
+r"""Identification of the tissue parameters k0, k1 (Rossa et al., §IV, Algorithm 1).
 
 Given the tip load Q and observed tip deflections v_j at insertion depths d_j,
 find k0 (N·m^(1−k1)/rad) and k1 of eq. (11) and predict the tip path.
@@ -10,7 +10,7 @@ Methods
     v(k0 = 0) down to 0. So k0 follows from one observation by a bracketed
     root solve (Brent) on log k0: exact to solver tolerance. Observations
     outside (0, v(k0 = 0)) cannot be reached by any k0 >= 0 and are refused.
-``"pattern-search"`` (the seed's Algorithm 1)
+``"pattern-search"`` (the paper's Algorithm 1)
     A generalized pattern search (GPS, positive basis 2N: poll ±each
     coordinate, opportunistic; expand the mesh ×2 on success, contract ×0.5 on
     failure) on x = (log10 k0, k1) within bounds, minimising eq. (14),
@@ -40,7 +40,7 @@ A pattern search stops at whichever point of that curve it meets first from
 its start; the answer depends on the start, not on the data. The result
 therefore also carries that curve (``family_k1``, ``family_k0``) and the band
 of tip paths it predicts (:meth:`Identification.tip_path_band`): the honest
-answer to "how sure is this prediction?". Give k1 (the seed notes it is
+answer to "how sure is this prediction?". Give k1 (the paper notes it is
 constant for a tissue) or several observations to pin both down.
 """
 
@@ -352,7 +352,7 @@ def identify(
     ----------
     model : LumpedModel
     tip_load : float
-        Transverse tip load Q, N (seed 000 §V-C), != 0.
+        Transverse tip load Q, N (Rossa et al. §V-C), != 0.
     observations : sequence of (depth, deflection)
         Insertion depths (m, in (0, L]) and observed tip deflections (m, with
         the sign of Q: positive along the load).
@@ -361,7 +361,7 @@ def identify(
         tissue). Only k0 is fitted when given.
     method : {"auto", "root", "pattern-search", "least-squares"}
         ``"auto"``: ``"root"`` for one observation with k1 given,
-        ``"pattern-search"`` for one observation with k1 free (the seed's
+        ``"pattern-search"`` for one observation with k1 free (the paper's
         method, plus the parameter family), ``"least-squares"`` otherwise.
     k1_bounds : (float, float)
         Search range of k1 for the free-k1 methods and the family.
@@ -694,7 +694,7 @@ def identify_fixed_plane(
             if usable:
                 k0_, n_ev, _ = _root_k0(model, q, plane, v_c, k1_)
                 evals += n_ev
-            else:  # noise put the crossing out of reach: the seed's start (tissue term = joint stiffness)
+            else:  # noise put the crossing out of reach: the paper's start (tissue term = joint stiffness)
                 k0_ = _k0_start(model, plane, k1_)
             k0_ = max(k0_, 1e-300)
             sse = float(np.sum(((predicted(k0_, k1_) - obs[:, 1]) / scale) ** 2))

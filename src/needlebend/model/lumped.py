@@ -1,4 +1,4 @@
-r"""Lumped needle model: rigid links and torsional springs (seed 000, §II–III).
+r"""Lumped needle model: rigid links and torsional springs (Rossa et al., §II–III).
 
 The needle of length L is cut into ``n`` rigid links of length ℓ = L/n joined by
 torsional springs. Joints are material points: joint ``k`` (k = 1 … n, counted
@@ -6,7 +6,7 @@ from the tip) sits at arc length s_k = k·ℓ from the tip; joint ``n`` is the
 clamp at the needle base. In tissue, a joint's spring is the needle's own
 stiffness plus the tissue term of eq. (11),
 
-.. math:: T_k = k_0\,s_k^{k_1}, \qquad s_k = \ell\,(n - i + 1) \text{ for the seed's base-counted } i,
+.. math:: T_k = k_0\,s_k^{k_1}, \qquad s_k = \ell\,(n - i + 1) \text{ for the paper's base-counted } i,
 
 and joints outside the tissue are rigid. Every joint's compliance is written as
 
@@ -16,9 +16,9 @@ with a weight :math:`w_k(d)\in[0,1]` that says how much of the beam the joint
 stands for at insertion depth ``d``. The scheme chooses the weights:
 
 ``"paper"``
-    The seed: joint k stands for the link distal to it, ``w_k = clip(d/ℓ − k + 1, 0, 1)``.
+    The paper: joint k stands for the link distal to it, ``w_k = clip(d/ℓ − k + 1, 0, 1)``.
     At grid depths d = mℓ this is exactly eqs. (9)–(12) (joints n−m+1 … n of the
-    seed flexible, all with K + T_i). It is a rectangle rule of the beam's
+    paper flexible, all with K + T_i). It is a rectangle rule of the beam's
     compliance, so it converges as O(1/n): 3 % too much deflection at n = 50.
 ``"hencky"`` (default)
     A Hencky bar chain: joint k stands for the half-links on either side of it
@@ -29,7 +29,7 @@ stands for at insertion depth ``d``. The scheme chooses the weights:
 Between grid depths both weightings change linearly (paper) or quadratically
 (hencky) with depth, so the tip deflection is a continuous function of depth:
 a joint becomes flexible progressively as the entry point sweeps across the
-link it closes, instead of the seed's staircase.
+link it closes, instead of the paper's staircase.
 
 Follower load and the backward sweep
 ------------------------------------
@@ -75,7 +75,7 @@ __all__ = [
 SCHEMES = ("hencky", "paper")
 MAX_DEAD_LOAD = 1e3  # largest dimensionless free-space load |P|·L²/EI accepted
 MAX_TIP_LOAD = 1e3  # largest dimensionless follower tip load |Q|·L²/EI accepted
-K1_RANGE = (-10.0, 10.0)  # tissue exponent k1 accepted (the seed's values lie in 1.2 … 3.2)
+K1_RANGE = (-10.0, 10.0)  # tissue exponent k1 accepted (the paper's values lie in 1.2 … 3.2)
 _GRID_SNAP = 1e-9  # depths within this many links of a joint are snapped onto it
 
 
@@ -120,10 +120,10 @@ class LumpedModel:
     needle : Needle
         The needle (length, EI).
     n_links : int
-        Number of rigid links n (the seed uses 50).
+        Number of rigid links n (the paper uses 50).
     scheme : {"hencky", "paper"}
         Joint weighting, see the module docstring. ``"paper"`` reproduces the
-        seed exactly at grid depths; ``"hencky"`` is ~100× closer to the
+        paper exactly at grid depths; ``"hencky"`` is ~100× closer to the
         continuous beam at n = 50.
     """
 
@@ -252,7 +252,7 @@ class LumpedModel:
 
         The whole needle is flexible (all joints at their in-air weight for
         d = L, no tissue) and the load keeps the direction normal to the unbent
-        needle (seed 000 §II, Fig. 3). Large deflections are solved exactly by
+        needle (Rossa et al. §II, Fig. 3). Large deflections are solved exactly by
         shooting on the tip angle: for a trial tip angle the torques follow
         from a sweep from the tip (eq. 1–3) and the clamp condition Θ_0 = 0 is
         met by a bracketed root solve (the tip angle lies in (−π/2, π/2)).
@@ -463,12 +463,12 @@ def radius_of_curvature(axial, lateral, method: str = "circle") -> np.ndarray:
     ----------
     axial, lateral : array_like, shape (m,)
         Point coordinates u, v in m, m >= 3.
-    method : {"circle", "seed"}
+    method : {"circle", "paper"}
         ``"circle"`` (default): the radius of the circle through each point and
         its two neighbours, |a||b||c| / (2|(P_i − P_{i−1}) × (P_{i+1} − P_{i−1})|).
         Exact for points on a circle whatever their spacing; for the lumped
         chain (links ℓ, joint turn θ) it is ℓ / (2 sin(θ/2)).
-        ``"seed"``: eq. (13) as printed, ρ_i = [1 + (Δv/Δu)²]^{3/2} /
+        ``"paper"``: eq. (13) as printed, ρ_i = [1 + (Δv/Δu)²]^{3/2} /
         |(v_{i+1} − 2v_i + v_{i−1}) / (u_i − u_{i−1})²|. It assumes points evenly
         spaced in u and uses a one-sided slope, so it is only O(h) accurate
         where the slope is not zero, and on points evenly spaced in arc length
@@ -483,14 +483,14 @@ def radius_of_curvature(axial, lateral, method: str = "circle") -> np.ndarray:
     v = np.asarray(lateral, dtype=float)
     if u.shape != v.shape or u.ndim != 1 or u.size < 3:
         raise ValueError("axial and lateral must be 1-D arrays of the same length >= 3")
-    if method == "seed":
+    if method == "paper":
         du = u[1:-1] - u[:-2]
         slope = (v[1:-1] - v[:-2]) / du
         second = (v[2:] - 2 * v[1:-1] + v[:-2]) / du**2
         with np.errstate(divide="ignore"):
             return (1 + slope**2) ** 1.5 / np.abs(second)
     if method != "circle":
-        raise ValueError(f"method must be 'circle' or 'seed' (got {method!r})")
+        raise ValueError(f"method must be 'circle' or 'paper' (got {method!r})")
     au, av = u[1:-1] - u[:-2], v[1:-1] - v[:-2]  # P_i − P_{i−1}
     bu, bv = u[2:] - u[1:-1], v[2:] - v[1:-1]  # P_{i+1} − P_i
     cu, cv = u[2:] - u[:-2], v[2:] - v[:-2]  # P_{i+1} − P_{i−1}
@@ -509,7 +509,7 @@ def solve_equilibrium_generic(
 ) -> np.ndarray:
     """Joint angles from a generic nonlinear solve of the full joint system.
 
-    The seed's "iterative" calculation, kept as a test oracle and benchmark
+    The paper's "iterative" calculation, kept as a test oracle and benchmark
     baseline: the n equations θ_i·(K + T_i)/w_i = τ_i(θ) with the torques from
     the base-frame Jacobian, eqs. (1)–(4), (10), (12), solved together by
     MINPACK's hybrid method (:func:`scipy.optimize.root`). Nothing of the
@@ -529,7 +529,7 @@ def solve_equilibrium_generic(
     Returns
     -------
     ndarray, shape (n,)
-        Relative joint angles θ_i, rad, counted from the base as in the seed
+        Relative joint angles θ_i, rad, counted from the base as in the paper
         (θ_1 at the clamp, θ_n at the joint next to the tip).
     """
     n, ell = model.n_links, model.link_length
@@ -539,7 +539,7 @@ def solve_equilibrium_generic(
     else:
         x = float(model._depth_in_links(depth))
         c = model._compliance(k0, k1)
-    c_base = (c * _weight(model.scheme, x - np.arange(1, n + 1)))[::-1]  # seed order, i = 1 … n
+    c_base = (c * _weight(model.scheme, x - np.arange(1, n + 1)))[::-1]  # the paper's order, i = 1 … n
 
     def torques(theta):
         absolute = np.cumsum(theta)  # Θ_j = Σ_{p≤j} θ_p
@@ -567,7 +567,7 @@ def solve_equilibrium_generic(
 
 
 def shape_from_joint_angles(model: LumpedModel, theta_base: np.ndarray, depth: float) -> Shape:
-    """Shape from seed-ordered joint angles θ_1 … θ_n (eq. 4)."""
+    """Shape from paper-ordered joint angles θ_1 … θ_n (eq. 4)."""
     absolute = np.cumsum(theta_base)
     ell = model.link_length
     axial = np.concatenate([[0.0], np.cumsum(ell * np.cos(absolute))])

@@ -1,4 +1,4 @@
-"""The needle: geometry and flexural rigidity (seed 000, §II-C).
+"""The needle: geometry and flexural rigidity (Rossa et al., §II-C).
 
 All quantities are SI: metres, pascals, N·m².
 """
@@ -31,7 +31,7 @@ GAUGE_DIAMETERS_MM: dict[int, tuple[float, float]] = {
 }
 
 #: Young's moduli (Pa) of common needle materials. ``stainless`` is the value the
-#: seed uses for its 18 G brachytherapy needle (200 GPa); ``nitinol`` is the
+#: Rossa et al. use for its 18 G brachytherapy needle (200 GPa); ``nitinol`` is the
 #: austenite modulus of superelastic NiTi, a linear-elastic approximation only.
 MATERIAL_MODULI_PA: dict[str, float] = {
     "stainless": 200e9,
@@ -64,7 +64,7 @@ class Needle:
 
     Examples
     --------
-    The seed's 18 G brachytherapy needle:
+    The paper's 18 G brachytherapy needle:
 
     >>> n = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
     >>> f"{n.second_moment:.3e}"
@@ -88,7 +88,7 @@ class Needle:
 
     @property
     def second_moment(self) -> float:
-        """Second moment of area I = π(r_out⁴ − r_in⁴)/4, m⁴ (seed 000, §II-C)."""
+        """Second moment of area I = π(r_out⁴ − r_in⁴)/4, m⁴ (Rossa et al., §II-C)."""
         return math.pi * (self.outer_radius**4 - self.inner_radius**4) / 4.0
 
     @property
@@ -117,7 +117,7 @@ class Needle:
             Selects Young's modulus from :data:`MATERIAL_MODULI_PA`.
         inner_radius : float, optional
             Bore radius, m, overriding the regular-wall bore (thin-wall
-            brachytherapy needles have larger bores: the seed's 18 G needle
+            brachytherapy needles have larger bores: the paper's 18 G needle
             has r_in = 0.5 mm).
         """
         if gauge not in GAUGE_DIAMETERS_MM:

@@ -6,7 +6,7 @@ Comma-separated, one header line, units in the column names. Lines starting
 with ``#`` before the header are comments (e.g. metadata) and are skipped;
 blank lines are skipped anywhere.
 
-Force/torque recording (the virtual sensor, seed 002)::
+Force/torque recording (the virtual sensor, Lehmann et al.)::
 
     time_s,depth_mm,force_y_n,moment_x_nm
     0.000,-5.000,0.0012,0.00003
@@ -19,14 +19,14 @@ Force/torque recording (the virtual sensor, seed 002)::
     Insertion depth of the tip below the tissue surface, mm (the inserted
     length l_in); <= 0 before the tip touches the tissue.
 ``force_y_n``
-    Lateral force F_R at the sensor origin, N, sign as seed 002 eq. (2).
+    Lateral force F_R at the sensor origin, N, sign as Lehmann et al. eq. (2).
 ``moment_x_nm``
-    Moment M_R at the sensor origin, N·m, sign as seed 002 eq. (1).
+    Moment M_R at the sensor origin, N·m, sign as Lehmann et al. eq. (1).
 
 Any further columns (``force_x_n``, ``force_z_n``, ``moment_y_nm`` …) are
 kept in :attr:`ForceTorqueRecording.extra`, in their file units.
 
-Axial-force recording (tip-load identification, seed 000 §V-C)::
+Axial-force recording (tip-load identification, Rossa et al. §V-C)::
 
     depth_mm,axial_force_n[,time_s]
 
@@ -479,7 +479,7 @@ def remove_tare(recording, *, contact_depth: float = 0.0):
 def savgol(values, window: int, order: int = 2) -> np.ndarray:
     """Savitzky–Golay smoothing (:func:`scipy.signal.savgol_filter`, ``mode="interp"``).
 
-    Seed 002 smooths its deflection data with a Savitzky–Golay filter of
+    Lehmann et al. smooths its deflection data with a Savitzky–Golay filter of
     order 2.
 
     Parameters

@@ -18,12 +18,12 @@ distribution       F_1 density (distance w from tip)    F_2                  mat
 ``parabolic``       ∝ w², peak at the entry              tip point load        none
 =================  ===================================  ===================  ==============
 
-The magnitudes: F_2 = ``tip_load`` (constant, as seed 000 assumes of the
+The magnitudes: F_2 = ``tip_load`` (constant, as Rossa et al. assumes of the
 cutting force) and F_1 is whatever makes the tip follow the deflection
 profile δ(s) = ``final_deflection``·(s/``final_depth``)^``deflection_exponent``,
 i.e. F_1 = (F_2·G_2 − δ)/G_1 with the exact distributed-load influence
 coefficients G = (2L³ − 3L²E[w] + E[w³])/(6EI). The base force and moment
-follow from statics (seed 002 eqs. 1–2, the distributed load acting through
+follow from statics (Lehmann et al. eqs. 1–2, the distributed load acting through
 its centroid); Gaussian sensor noise and a constant bias are added. So the
 true deflection is exact for the chosen distribution, and the virtual
 sensor's exact-load variant of the matching model must recover it to within
@@ -31,7 +31,7 @@ the noise.
 
 Axial-force insertions through a thin sample (tip-load identification)
 -----------------------------------------------------------------------
-Seed 000 §V-C, Fig. 10: the axial force is 0 before contact, then
+Rossa et al. §V-C, Fig. 10: the axial force is 0 before contact, then
 P·min(1, d/d_p) + b·d while the tip cuts (d_p a puncture ramp), falls
 linearly to the friction plateau b·d_1 while the bevel of length ℓ_b passes
 the exit surface, and stays at b·d_1 afterwards.
@@ -52,15 +52,15 @@ from .recordings import AxialForceRecording, ForceTorqueRecording, write_csv
 
 __all__ = [
     "DISTRIBUTIONS",
-    "SEED_NEEDLE",
+    "PAPER_NEEDLE",
     "SyntheticRecording",
     "synthetic_axial_recording",
     "synthetic_recording",
 ]
 
-#: The seed's 18 G brachytherapy needle: 200 mm, 200 GPa, r_out 0.635 mm,
-#: r_in 0.5 mm (I = 7.86e-14 m⁴, seed 002 §III).
-SEED_NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
+#: The paper's 18 G brachytherapy needle: 200 mm, 200 GPa, r_out 0.635 mm,
+#: r_in 0.5 mm (I = 7.86e-14 m⁴, Lehmann et al. §III).
+PAPER_NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
 
 # (E[w]/s, E[w³]/s³) of the densities used here, w the distance from the tip
 _MOMENTS = {
@@ -140,8 +140,8 @@ class SyntheticRecording:
 def synthetic_recording(
     *,
     distribution: str = "uniform",
-    needle_length: float = SEED_NEEDLE.length,
-    flexural_rigidity: float = SEED_NEEDLE.flexural_rigidity,
+    needle_length: float = PAPER_NEEDLE.length,
+    flexural_rigidity: float = PAPER_NEEDLE.flexural_rigidity,
     sensor_offset: float = 0.0,
     tip_load: float = 0.5,
     final_depth: float = 0.135,
@@ -163,7 +163,7 @@ def synthetic_recording(
     distribution : {"two-triangular", "triangular", "uniform", "parabolic"}
         Load densities (module docstring).
     needle_length, flexural_rigidity : float
-        L (m) and EI (N·m²); default the seed's 18 G needle.
+        L (m) and EI (N·m²); default the paper's 18 G needle.
     sensor_offset : float
         c, m, from the needle base back to the sensor origin.
     tip_load : float
@@ -252,7 +252,7 @@ def synthetic_axial_recording(
     bias: float = 0.0,
     seed: int | None = 0,
 ) -> AxialForceRecording:
-    """Axial force of a short needle pushed through a thin sample (seed 000 Fig. 10).
+    """Axial force of a short needle pushed through a thin sample (Rossa et al. Fig. 10).
 
     Parameters
     ----------

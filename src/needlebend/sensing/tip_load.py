@@ -1,4 +1,4 @@
-r"""Tip-load identification from axial-force recordings (seed 000 §V-C, eq. 15).
+r"""Tip-load identification from axial-force recordings (Rossa et al. §V-C, eq. 15).
 
 A short needle is pushed at constant speed through a thin sample of thickness
 d_1. While the tip cuts (0 < d < d_1) the axial force at the base is the
@@ -9,10 +9,10 @@ thickness, a plateau F_2 = b·d_1. Hence
 .. math:: b = F_2 / d_1, \qquad P = F_1(d) - b\,d \quad (15), \qquad Q = P / \tan\beta,
 
 with β the bevel angle and Q the transverse tip load used by the lumped
-model. The seed averages several trials and reports the mean P and Q and the
+model. The paper averages several trials and reports the mean P and Q and the
 standard deviation σ of Q (its Table I).
 
-Choices made here where the seed is silent
+Choices made here where the paper is silent
 ------------------------------------------
 * Only the insertion stroke is used: samples up to the deepest one (a
   retraction at the end of a recording is ignored).
@@ -25,7 +25,7 @@ Choices made here where the seed is silent
   whichever is deeper: without friction that peak is a noise maximum
   anywhere in the cutting phase). (2) A first guess of the exit and of the
   fall's length from where the smoothed force crosses 90 % and 10 % of the
-  way down to the plateau. (3) A least-squares fit of the shape of seed 000
+  way down to the plateau. (3) A least-squares fit of the shape of Rossa et al.
   Fig. 10 — a line up to the exit e, a straight fall to the plateau over a
   length ℓ (the bevel passing the exit surface), the plateau after — to the
   samples from the start of that line to the end of the record. The line
@@ -40,7 +40,7 @@ Choices made here where the seed is silent
   ``exit_depth``, which overrides the detection.
 * The plateau is every sample deeper than the end of the fall plus half the
   fall's length (or exit + ``plateau_margin``; exit + d_1/4 when the exit is
-  given); F_2 is its mean. b = F_2/d_1 uses the given thickness, as the seed
+  given); F_2 is its mean. b = F_2/d_1 uses the given thickness, as the paper
   does; the detected exit is reported so that a mismatch with d_1 shows.
 * P is the mean of F_1(d) − b·d over the cutting window
   ``cutting_window`` = (0.25, 0.9) of the exit depth, which leaves out the
@@ -105,7 +105,7 @@ class TipLoadTrial:
 
 @dataclass(frozen=True)
 class TipLoadSummary:
-    """Mean over trials, as seed 000 Table I.
+    """Mean over trials, as Rossa et al. Table I.
 
     Attributes
     ----------
@@ -232,7 +232,7 @@ def _detect_fall(d, f, d1) -> _Fall:
 
 
 def _fit_fall(x, y, e0, l0, e_range, l_range):
-    """Least-squares fit of the shape of seed 000 Fig. 10 to the samples (x, y).
+    """Least-squares fit of the shape of Rossa et al. Fig. 10 to the samples (x, y).
 
     The model is a line a + s·(x − e) up to the exit e, a straight fall from a
     to the plateau level c over [e, e + ℓ], the plateau c after. For given
@@ -303,7 +303,7 @@ def detect_exit(depth, force, *, thickness: float) -> float:
     """Depth at which the tip leaves the sample, from the fall of the axial force.
 
     Locates the fall of the force (steepest Savitzky–Golay derivative), takes a
-    first guess from level crossings and fits the shape of seed 000 Fig. 10 —
+    first guess from level crossings and fits the shape of Rossa et al. Fig. 10 —
     cutting line P + b·d, a straight fall over the bevel, plateau — by least
     squares, the line and plateau jointly with the exit depth and the fall's
     length, which are searched on a grid (module docstring).
@@ -343,7 +343,7 @@ def identify_trial(
     cutting_window: tuple[float, float] = (0.25, 0.9),
     source: str = "",
 ) -> TipLoadTrial:
-    """b, P and Q from one axial-force recording (seed 000 §V-C, eq. 15).
+    """b, P and Q from one axial-force recording (Rossa et al. §V-C, eq. 15).
 
     Parameters
     ----------
@@ -438,7 +438,7 @@ def identify_tip_load(
     plateau_margin: float | None = None,
     cutting_window: tuple[float, float] = (0.25, 0.9),
 ) -> TipLoadSummary:
-    """Tip loads averaged over repeated trials (seed 000 Table I).
+    """Tip loads averaged over repeated trials (Rossa et al. Table I).
 
     Parameters
     ----------

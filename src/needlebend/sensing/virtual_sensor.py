@@ -1,6 +1,6 @@
 r"""Virtual sensor: tip deflection from the force and moment at the needle base.
 
-Seed 002 (Lehmann et al.) §II. A force/torque sensor at the needle base
+Lehmann et al. (Lehmann et al.) §II. A force/torque sensor at the needle base
 measures the lateral force F_R and the moment M_R at its origin A. A load
 model says where the tissue pushes on the inserted part of the needle; its
 two unknown load magnitudes follow from the force and moment balances at A,
@@ -16,7 +16,7 @@ points the way the needle bends, i.e. along the load F_2 (the cutting-induced
 tip load, or the tissue reaction above the needle in model 1); F_1 is the
 tissue reaction below the needle, pushing against the bending. F_1, F_2 are
 signed magnitudes: positive in *their own* directions (F_1 along −y, F_2
-along +y). The measured quantities are defined by the seed's balances
+along +y). The measured quantities are defined by the paper's balances
 (1)–(2) at A:
 
 .. math:: F_R = F_1 - F_2, \qquad M_R = F_1\,(l_1 + c) - F_2\,(l_2 + c),
@@ -26,7 +26,7 @@ about A that such a load produces. The tip deflection δ is positive along +y.
 A sensor mounted the other way round gives the opposite signs; negate its
 columns (the CLI's ``--flip-force`` / ``--flip-moment``).
 
-The three load models (seed 002 §II-A to §II-C)
+The three load models (Lehmann et al. §II-A to §II-C)
 ------------------------------------------------
 With ``w`` the distance from the tip and ``s = l_in`` the inserted length:
 
@@ -41,25 +41,25 @@ model     F_1 (against the bending)                F_2 (along the bending)
 where "at a·l_in" means l_i = l_out + a·l_in (eqs. 3–4) is the load's
 centroid measured from the base.
 
-Loads from the balances, and the seed's eqs. (5)–(6)
+Loads from the balances, and the paper's eqs. (5)–(6)
 -----------------------------------------------------
 Solving (1)–(2) for the two magnitudes gives
 
 .. math:: F_1 = \frac{M_R - F_R\,(l_2 + c)}{l_1 - l_2}, \qquad F_2 = F_1 - F_R .
 
-The seed prints (5) :math:`F_{1,t} = (F_R(l_2+c) - M_R)/(l_1 - l_2)` and (6)
+The paper prints (5) :math:`F_{1,t} = (F_R(l_2+c) - M_R)/(l_1 - l_2)` and (6)
 :math:`F_{2,t} = -F_R - F_{1,t}`. Read with the meaning of (1)–(2) they do not
 satisfy (2): substituting gives F_1 − F_2 = 2F_1 + F_R ≠ F_R. They are the
 loads written as components along +y (f_1 = −F_1, f_2 = +F_2), which is also
-the reading under which the seed's (10), δ = δ_1 + δ_2, adds the two
+the reading under which the paper's (10), δ = δ_1 + δ_2, adds the two
 deflections. With the magnitudes of (1)–(2), as here, the deflection of F_1
 enters with a minus sign: δ = δ_2 − δ_1. Both readings give the same
 physical answer; this module uses the magnitudes throughout and the tests
 check the balances directly.
 
-Deflection: point-load substitution (the seed) and exact distributed loads
+Deflection: point-load substitution (the paper) and exact distributed loads
 ---------------------------------------------------------------------------
-The seed replaces each distributed load by a point load at its centroid and
+The paper replaces each distributed load by a point load at its centroid and
 uses the cantilever formula δ = F·l²(3L − l)/(6EI) (eqs. 8, 9, 11, 13); the
 tip load gives F·L³/(3EI) (eq. 11); superposition gives eqs. (10), (12), (14).
 
@@ -159,12 +159,12 @@ LOAD_SHAPES: dict[str, tuple[float, float]] = {
 
 @dataclass(frozen=True)
 class LoadModel:
-    """One of the seed's needle–tissue load models (seed 002 §II).
+    """One of the paper's needle–tissue load models (Lehmann et al. §II).
 
     Attributes
     ----------
     number : int
-        1, 2 or 3, as in the seed.
+        1, 2 or 3, as in the paper.
     name : str
         Short description.
     shape_1, shape_2 : str
@@ -188,7 +188,7 @@ class LoadModel:
         return 1.0 - LOAD_SHAPES[self.shape_2][0]
 
 
-#: The seed's three models, by number.
+#: The paper's three models, by number.
 MODELS: dict[int, LoadModel] = {
     1: LoadModel(1, "two triangular loads (at l_in/3 and 2 l_in/3)", "triangular-entry", "triangular-tip"),
     2: LoadModel(2, "triangular load at l_in/3 and tip load", "triangular-entry", "point-tip"),
@@ -212,7 +212,7 @@ class _Flagged:
 
 @dataclass(frozen=True, eq=False)
 class TissueLoads(_Flagged):
-    """Tissue loads of a load model, per sample (seed 002 eqs. 1–4).
+    """Tissue loads of a load model, per sample (Lehmann et al. eqs. 1–4).
 
     Attributes
     ----------
@@ -242,7 +242,7 @@ class TissueLoads(_Flagged):
 
 @dataclass(frozen=True, eq=False)
 class VirtualSensorResult(_Flagged):
-    """Tissue loads and tip deflection per sample (seed 002 eqs. 1–14).
+    """Tissue loads and tip deflection per sample (Lehmann et al. eqs. 1–14).
 
     Attributes
     ----------
@@ -250,7 +250,7 @@ class VirtualSensorResult(_Flagged):
         Load model number.
     exact_loads : bool
         True if the deflection is that of the distributed loads, False for
-        the seed's point-load substitution.
+        the paper's point-load substitution.
     inserted_length : ndarray
         l_in, m, as given.
     load_1, load_2 : ndarray
@@ -277,7 +277,7 @@ class VirtualSensorResult(_Flagged):
 
 # ---------------------------------------------------------------------- closed forms
 def point_load_tip_deflection(force, position, length: float, flexural_rigidity: float):
-    """Tip deflection of a cantilever under a point load (seed 002 eqs. 8, 9, 11, 13).
+    """Tip deflection of a cantilever under a point load (Lehmann et al. eqs. 8, 9, 11, 13).
 
     .. math:: \\delta = F\\,a^2 (3L - a) / (6EI)
 
@@ -417,9 +417,9 @@ def tissue_loads(
     sensor_offset: float = 0.0,
     min_inserted_length: float = 1e-3,
 ) -> TissueLoads:
-    """Tissue loads F_1, F_2 from the measured F_R, M_R (seed 002 eqs. 1–4).
+    """Tissue loads F_1, F_2 from the measured F_R, M_R (Lehmann et al. eqs. 1–4).
 
-    Solves the balances (1)–(2) — not the seed's eqs. (5)–(6), which are
+    Solves the balances (1)–(2) — not the paper's eqs. (5)–(6), which are
     the same loads written along +y (see the module docstring).
 
     Parameters
@@ -431,7 +431,7 @@ def tissue_loads(
     inserted_length : array_like
         l_in, m; <= 0 while the tip is outside the tissue; must be <= L.
     model : {1, 2, 3} or LoadModel
-        Load model of seed 002 §II-A, §II-B, §II-C.
+        Load model of Lehmann et al. §II-A, §II-B, §II-C.
     needle_length : float
         L, m.
     sensor_offset : float, optional
@@ -475,7 +475,7 @@ def estimate_tip_deflection(
     exact_loads: bool = False,
     min_inserted_length: float = 1e-3,
 ) -> VirtualSensorResult:
-    """The virtual sensor: tissue loads and tip deflection per sample (seed 002 §II).
+    """The virtual sensor: tissue loads and tip deflection per sample (Lehmann et al. §II).
 
     Parameters
     ----------
@@ -487,7 +487,7 @@ def estimate_tip_deflection(
     inserted_length : array_like
         l_in, m, the insertion depth of the tip; <= 0 before contact.
     model : {1, 2, 3} or LoadModel
-        Load model (seed 002 §II-A, §II-B, §II-C).
+        Load model (Lehmann et al. §II-A, §II-B, §II-C).
     needle_length : float
         L, m.
     flexural_rigidity : float
@@ -495,7 +495,7 @@ def estimate_tip_deflection(
     sensor_offset : float, optional
         c, m, from the needle base back to the sensor origin (eqs. 1, 5).
     exact_loads : bool, optional
-        False: the seed's point loads at the centroids (eqs. 8–14). True: the
+        False: the paper's point loads at the centroids (eqs. 8–14). True: the
         exact Euler–Bernoulli deflection of the distributed loads.
     min_inserted_length : float, optional
         Threshold, m, below which the loads are flagged ill-conditioned.
@@ -554,7 +554,7 @@ def load_tip_deflection(
     flexural_rigidity: float,
     exact_loads: bool = False,
 ):
-    """Tip deflection of given tissue loads (seed 002 eqs. 8–14), the forward model.
+    """Tip deflection of given tissue loads (Lehmann et al. eqs. 8–14), the forward model.
 
     δ = F_2·G_2 − F_1·G_1 with the influence coefficients G of the point
     loads at l_1, l_2 (eqs. 8, 9, 11, 13) or of the distributed loads.
@@ -571,7 +571,7 @@ def load_tip_deflection(
     flexural_rigidity : float
         EI, N·m².
     exact_loads : bool, optional
-        Distributed loads instead of the seed's point loads.
+        Distributed loads instead of the paper's point loads.
 
     Returns
     -------
