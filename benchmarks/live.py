@@ -2,7 +2,7 @@
 
 A peer on 127.0.0.1 streams 640x480 transverse frames (synthetic B-mode, the
 needle following a simulated insertion) with a depth TRANSFORM at 30 frames/s
-to :class:`needlebend.live.service.LiveService` (server mode, ephemeral port) and reads
+to :class:`needlebend.live.LiveService` (server mode, ephemeral port) and reads
 the publications back. Reported:
 
 * service latency: from the moment the IMAGE message is completely received
@@ -37,7 +37,7 @@ import numpy as np
 import pyigtl
 
 from needlebend.experiments.simulator import simulate_insertion
-from needlebend.live.service import LinkSpec, LiveConfig, LiveService, StreamReader
+from needlebend.live import LinkSpec, LiveConfig, LiveService, StreamReader
 from needlebend.model.lumped import LumpedModel
 from needlebend.experiments.presets import PRESETS, nominal_tissue
 from needlebend.imaging.synthetic import TransverseScene, transverse_frame

@@ -2,7 +2,7 @@
 
 Run: ``.venv/bin/python docs/make_live_figures.py``. A pyigtl peer on
 127.0.0.1 streams a simulated insertion (biological preset, synthetic
-transverse frames) to :class:`needlebend.live.service.LiveService`; the figure is
+transverse frames) to :class:`needlebend.live.LiveService`; the figure is
 drawn from the recorded session folder only (``messages.csv``,
 ``frames.csv``, ``images/``), the way a user would look at a recording.
 """
@@ -24,7 +24,7 @@ import pyigtl
 
 from needlebend.imaging.io import read_plus_metafile
 from needlebend.experiments.simulator import simulate_insertion
-from needlebend.live.service import LinkSpec, LiveConfig, LiveService, StreamReader, read_session
+from needlebend.live import LinkSpec, LiveConfig, LiveService, StreamReader, read_session
 from needlebend.model.lumped import LumpedModel
 from needlebend.experiments.presets import PRESETS, nominal_tissue
 from needlebend.imaging.synthetic import TransverseScene, transverse_frame

@@ -32,7 +32,7 @@ def _triple(name: str, text: str | None, n: int):
 
 
 def _address(name: str, text: str):
-    from ..live.service import parse_host_port
+    from ..live import parse_host_port
 
     try:
         return parse_host_port(text)
@@ -41,7 +41,7 @@ def _address(name: str, text: str):
 
 
 def _device_options(f):
-    from ..live.service import DeviceNames
+    from ..live import DeviceNames
 
     d = DeviceNames()
     for flag, attr, what in reversed(
@@ -93,7 +93,7 @@ def register(group: click.Group) -> None:
               probe_depth_mm, session,
               no_record, no_images, duration_s, deflection_sd_mm, **names):
         """Live guidance: track, identify and publish the predicted tip over OpenIGTLink."""
-        from ..live.service import DeviceNames, LinkSpec, LiveConfig, LiveService
+        from ..live import DeviceNames, LinkSpec, LiveConfig, LiveService
 
         needle = build_needle(gauge, length_mm, r_out_mm, r_in_mm, youngs_gpa, material)
         if not 2 <= n_links <= 100_000:
@@ -172,7 +172,7 @@ def register(group: click.Group) -> None:
     @click.option("--timeout-s", type=float, default=10.0, show_default=True, help="Wait this long for the connection.")
     def replay(session, to, fast, timeout_s):
         """Send a recorded session's received messages to HOST:PORT again."""
-        from ..live.service import LinkSpec, replay_session
+        from ..live import LinkSpec, replay_session
 
         host, port = _address("--to", to)
         finite("--timeout-s", timeout_s, positive=True)

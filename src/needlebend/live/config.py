@@ -1,0 +1,172 @@
+"""What the live service is told: device names and the needle / tissue / image configuration."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..imaging.transverse import TrackerSettings
+from ..model.lumped import LumpedModel
+
+__all__ = ["DeviceNames", "LiveConfig"]
+
+
+@dataclass(frozen=True)
+class DeviceNames:
+    """OpenIGTLink device names (PLUS conventions: ``<Frame>To<Frame>``, ``Image_Reference``).
+
+    Attributes
+    ----------
+    image : str
+        Incoming IMAGE (PLUS's default image stream name).
+    depth_transform : str
+        Incoming TRANSFORM of the needle base; its translation along the
+        insertion axis is the depth.
+    depth_value : str
+        Incoming STRING or NDARRAY with the depth, mm (insertion robot).
+    force : str
+        Incoming NDARRAY (or STRING of numbers) of base force/torque:
+        ``Fx Fy Fz Tx Ty Tz`` in N and N·m.
+    tip_transform, tip_point, path, status, virtual_sensor : str
+        Outgoing.
+    """
+
+    image: str = "Image_Reference"
+    depth_transform: str = "NeedleToReference"
+    depth_value: str = "InsertionDepth"
+    force: str = "ForceTorque"
+    tip_transform: str = "PredTipToReference"
+    tip_point: str = "PredictedTip"
+    path: str = "PredictedPath"
+    status: str = "NeedlebendStatus"
+    virtual_sensor: str = "VirtualSensorTip"
+
+    def __post_init__(self):
+        for name, value in self.__dict__.items():
+            if not (isinstance(value, str) and 0 < len(value.encode("utf-8")) <= 20 and value.isprintable()):
+                raise ValueError(f"device name {name} must be 1-20 printable bytes, the OpenIGTLink limit (got {value!r})")
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    """What the live service needs to know about the needle, tissue and images.
+
+    Parameters
+    ----------
+    model : LumpedModel
+    tip_load : float
+        Q, N (from the thin-sample experiment, Rossa et al. §V-C).
+    k1 : float or None
+        Known tissue exponent; None fits it too once two observations exist.
+    final_depth : float
+        Depth the path is predicted to, m.
+    needle_radius : float
+        Outer radius, m (sets the tracker's ROI).
+    devices : DeviceNames
+    axis_px : (float, float) or None
+        Unbent axis in the image, pixels (column, row); None: the first
+        confident position.
+    start_px : (float, float) or None
+        Where to look for the needle in the first frame; None: search.
+    bend_axis : {"x", "y"}
+        Image direction of the deflection (columns or rows).
+    bend_sign, insertion_sign : {+1, -1}
+    depth_axis : (3,) floats
+        Unit direction of the insertion in the depth TRANSFORM's frame; the
+        depth is ``dot(t - depth_origin_mm, depth_axis) / 1000``.
+    depth_origin_mm : (3,) floats
+        Translation of the needle base when the tip is at the surface, mm.
+    min_observation_depth : float
+        Observations shallower than this are not used for identification, m.
+    observation_bin : float
+        Observations are averaged in depth bins this wide, m.
+    max_observations : int
+        Newest bins kept for the fit.
+    refit_step : float
+        Refit after the depth advanced this much since the last fit, m.
+    min_confidence : float
+        Tracker confidence below which a frame counts as bad.
+    path_step : float
+        Depth step of the published path, m.
+    queue_frames : int
+        Frames waiting for processing; older ones are dropped.
+    force_index, moment_index : int
+        Entries of the force/torque vector used as F_R and M_R (Lehmann et al.).
+    sensor_offset : float
+        c, m (Lehmann et al.).
+    tracker : TrackerSettings
+    probe : {"follow", "fixed"}
+        The probe follows the tip, or is held at the plane ``probe_depth``.
+    probe_depth : float or None
+        Depth of a fixed probe's plane below the tissue surface, m (required
+        with ``probe="fixed"``; ``axis_px`` is then required too).
+    deflection_sd : float or None
+        SD of a tracked deflection, m: the status then carries the 95 %
+        interval of the tip at ``final_depth`` that it implies
+        (:meth:`~needlebend.Identification.tip_path_interval`; fits from
+        tip observations only, not the fixed probe's shaft offsets).
+    """
+
+    model: LumpedModel
+    tip_load: float
+    k1: float | None = None
+    final_depth: float = 0.140
+    needle_radius: float = 0.635e-3
+    devices: DeviceNames = DeviceNames()
+    axis_px: tuple | None = None
+    start_px: tuple | None = None
+    bend_axis: str = "x"
+    bend_sign: int = 1
+    insertion_sign: int = 1
+    depth_axis: tuple = (0.0, 0.0, 1.0)
+    depth_origin_mm: tuple = (0.0, 0.0, 0.0)
+    min_observation_depth: float = 0.010
+    observation_bin: float = 1e-3
+    max_observations: int = 200
+    refit_step: float = 2e-3
+    min_confidence: float = 0.35
+    path_step: float = 1e-3
+    queue_frames: int = 2
+    force_index: int = 1
+    moment_index: int = 3
+    sensor_offset: float = 0.0
+    tracker: TrackerSettings = TrackerSettings()
+    probe: str = "follow"
+    probe_depth: float | None = None
+    deflection_sd: float | None = None
+
+    def __post_init__(self):
+        if not math.isfinite(self.tip_load) or self.tip_load == 0:
+            raise ValueError(f"tip_load must be finite and non-zero (got {self.tip_load!r})")
+        L = self.model.needle.length
+        if not 0 < self.final_depth <= L:
+            raise ValueError(f"final_depth must be in (0, {L:g}] m, the needle length (got {self.final_depth!r})")
+        if self.bend_axis not in ("x", "y"):
+            raise ValueError(f"bend_axis must be 'x' or 'y' (got {self.bend_axis!r})")
+        for name in ("bend_sign", "insertion_sign"):
+            if getattr(self, name) not in (1, -1):
+                raise ValueError(f"{name} must be +1 or -1 (got {getattr(self, name)!r})")
+        if not 1 <= int(self.queue_frames) <= 100:
+            raise ValueError(f"queue_frames must be in [1, 100] (got {self.queue_frames})")
+        ax = np.asarray(self.depth_axis, dtype=float)
+        if ax.shape != (3,) or not np.isfinite(ax).all() or np.linalg.norm(ax) == 0:
+            raise ValueError(f"depth_axis must be a non-zero 3-vector (got {self.depth_axis!r})")
+        for name in ("observation_bin", "refit_step", "path_step"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0 m (got {getattr(self, name)!r})")
+        if self.probe not in ("follow", "fixed"):
+            raise ValueError(f"probe must be 'follow' or 'fixed' (got {self.probe!r})")
+        if self.probe == "fixed":
+            pd = self.probe_depth
+            if pd is None or not (isinstance(pd, (int, float)) and 0 < pd < L):
+                raise ValueError(f"probe_depth must be in (0, {L:g}) m with a fixed probe (got {pd!r})")
+            if self.axis_px is None:
+                raise ValueError("axis_px (the unbent needle position in the image) is required with a fixed probe: "
+                                 "the needle is already bent when it reaches the plane")
+        elif self.probe_depth is not None:
+            raise ValueError(f"probe_depth is only for a fixed probe (got {self.probe_depth!r} with probe='follow')")
+        sd = self.deflection_sd
+        if sd is not None and not (isinstance(sd, (int, float)) and 0 < sd <= 0.01):
+            raise ValueError(f"deflection_sd must be in (0, 0.01] m (got {sd!r})")

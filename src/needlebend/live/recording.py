@@ -1,0 +1,184 @@
+"""The session recording: a folder written by a background thread, and its reader."""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import os
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..imaging.io import ImageSequence, write_plus_metafile
+
+__all__ = ["Recorder", "Session", "read_session"]
+
+log = logging.getLogger(__name__)
+
+
+class Recorder:
+    """Session folder written by a background thread, flushed after every entry.
+
+    Parameters
+    ----------
+    folder : path
+        Created; must not exist or be empty (nothing is overwritten).
+    record_images : bool
+        Write each received IMAGE as ``images/NNNNNN.mha``.
+    max_queue : int
+        Entries waiting to be written; beyond it entries are dropped and
+        counted (``dropped``) rather than blocking the live path.
+    """
+
+    MESSAGE_COLUMNS = ("wall_time_s", "direction", "type", "device", "igtl_timestamp_s", "payload")
+    FRAME_COLUMNS = (
+        "frame", "wall_time_s", "igtl_timestamp_s", "depth_m", "tracked_deflection_m", "confidence", "found", "held",
+        "predicted_tip_deflection_m", "tip_r_mm", "tip_a_mm", "tip_s_mm", "observations", "residual_rms_m", "latency_s",
+        "reason",
+    )
+
+    def __init__(self, folder, record_images: bool = True, max_queue: int = 1024):
+        self.folder = Path(folder)
+        if self.folder.exists() and (not self.folder.is_dir() or any(self.folder.iterdir())):
+            raise ValueError(f"session folder {str(self.folder)!r} exists and is not empty; choose a new one")
+        (self.folder / "images").mkdir(parents=True, exist_ok=True)
+        self.record_images = record_images
+        self._q: queue.Queue = queue.Queue(max_queue)
+        self.dropped = 0
+        self.images = 0
+        self._msg_f = open(self.folder / "messages.csv", "w", newline="")
+        self._frm_f = open(self.folder / "frames.csv", "w", newline="")
+        self._msg = csv.writer(self._msg_f)
+        self._frm = csv.writer(self._frm_f)
+        self._msg.writerow(self.MESSAGE_COLUMNS)
+        self._frm.writerow(self.FRAME_COLUMNS)
+        self._msg_f.flush()
+        self._frm_f.flush()
+        self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
+        self._thread.start()
+
+    def _put(self, item) -> None:
+        try:
+            self._q.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1
+
+    def message(self, direction: str, mtype: str, device: str, igtl_ts: float, payload: str) -> None:
+        self._put(("m", (f"{time.time():.6f}", direction, mtype, device, f"{igtl_ts:.6f}", payload)))
+
+    def image(self, device: str, igtl_ts: float, frame: np.ndarray, matrix_mm: np.ndarray) -> None:
+        if not self.record_images:
+            self.message("in", "IMAGE", device, igtl_ts, "not recorded")
+            return
+        self._put(("i", (device, igtl_ts, frame, matrix_mm, time.time())))
+
+    def frame(self, row: dict) -> None:
+        self._put(("f", tuple(row.get(c, "") for c in self.FRAME_COLUMNS)))
+
+    def close(self, timeout: float = 30.0) -> None:
+        """Write what is queued and close the files."""
+        self._put(None)
+        self._thread.join(timeout)
+        self._msg_f.close()
+        self._frm_f.close()
+
+    def _run(self) -> None:
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            kind, data = item
+            try:
+                if kind == "m":
+                    self._msg.writerow(data)
+                    self._msg_f.flush()
+                elif kind == "f":
+                    self._frm.writerow(data)
+                    self._frm_f.flush()
+                else:
+                    self._write_image(*data)
+            except (OSError, ValueError) as exc:  # a full disk must not stop the live path
+                log.error("recording failed: %s", exc)
+
+    def _write_image(self, device, igtl_ts, frame, matrix_mm, wall) -> None:
+        name = f"{self.images:06d}.mha"
+        self.images += 1
+        sx = float(np.linalg.norm(matrix_mm[:3, 0])) * 1e-3
+        sy = float(np.linalg.norm(matrix_mm[:3, 1])) * 1e-3
+        spacing = (sx, sy) if 0 < sx <= 0.01 and 0 < sy <= 0.01 else None
+        seq = ImageSequence(
+            frames=np.asarray(frame)[None],
+            spacing_m=spacing,
+            timestamps_s=np.array([igtl_ts]),
+            transforms_mm={"ImageToReference": np.asarray(matrix_mm, dtype=float)[None]},
+            fields={"UltrasoundImageOrientation": "MF"},
+        )
+        tmp = self.folder / "images" / f".{name}.part.mha"
+        write_plus_metafile(tmp, seq, overwrite=True)
+        os.replace(tmp, self.folder / "images" / name)
+        self._msg.writerow((f"{wall:.6f}", "in", "IMAGE", device, f"{igtl_ts:.6f}", f"images/{name}"))
+        self._msg_f.flush()
+
+
+@dataclass(frozen=True)
+class Session:
+    """A recorded session read back by :func:`read_session`.
+
+    Attributes
+    ----------
+    messages : list of dict
+        The rows of ``messages.csv`` (strings), in order.
+    frames : list of dict
+        The rows of ``frames.csv`` (numbers as floats where they parse).
+    images : list of Path
+        The whole image files, in order.
+    """
+
+    folder: Path
+    messages: list
+    frames: list
+    images: list
+
+    def column(self, name: str) -> np.ndarray:
+        """One numeric column of ``frames.csv`` (NaN where empty)."""
+        out = []
+        for r in self.frames:
+            try:
+                out.append(float(r[name]))
+            except (TypeError, ValueError):
+                out.append(math.nan)
+        return np.asarray(out)
+
+
+def _read_csv_rows(path: Path) -> list:
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        return []
+    head, body = rows[0], rows[1:]
+    # a killed writer can leave a last line cut short: keep only whole rows
+    return [dict(zip(head, r)) for r in body if len(r) == len(head)]
+
+
+def read_session(folder) -> Session:
+    """Read a session folder (also one left by a killed service).
+
+    Raises
+    ------
+    ValueError
+        If the folder has no ``messages.csv``.
+    """
+    folder = Path(folder)
+    if not (folder / "messages.csv").exists():
+        raise ValueError(f"{str(folder)!r} is not a needlebend session (no messages.csv)")
+    images = sorted(p for p in (folder / "images").glob("[0-9]*.mha"))
+    return Session(folder, _read_csv_rows(folder / "messages.csv"), _read_csv_rows(folder / "frames.csv"), images)
+
+
