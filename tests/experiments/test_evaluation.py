@@ -9,7 +9,9 @@ import pytest
 
 from needlebend import LumpedModel, Needle
 from needlebend.experiments import dataset
-from needlebend.experiments.evaluation import EvaluationSettings, errors_of_path, evaluate, measurement_errors, min_depth_below, reference_of
+from needlebend.experiments.evaluation import EvaluationSettings, evaluate, reference_of
+from needlebend.experiments.measurement import measurement_errors
+from needlebend.experiments.metrics import errors_of_path, min_depth_below
 from needlebend.experiments.simulate import simulate_experiment
 from needlebend.experiments.report import REPORT_FILES, write_report
 
@@ -87,26 +89,26 @@ def test_protocol_recovers_the_estimators_own_paths(tmp_path):
     ev = evaluate(dataset.load(root), st)
     assert ev.reference == "measured" and ev.tip_load == 1.5 and ev.tip_load_source.startswith("metadata")
     # one observation, both parameters free: the fit reproduces the observation exactly
-    for row in ev.fig11["insertions"]:
-        j = int(np.argmin(np.abs(row["depth"] - 0.08)))
-        assert row["predicted"][j] == pytest.approx(row["reference"][j], rel=1e-6)
+    for row in ev.fig11.insertions:
+        j = int(np.argmin(np.abs(row.depth - 0.08)))
+        assert row.predicted[j] == pytest.approx(row.reference[j], rel=1e-6)
     # least squares on all frames recovers (k0, k1) and predicts the other insertions exactly
-    assert ev.transfer["k1"] == pytest.approx(1.3, rel=1e-5)
-    assert ev.transfer["k0"] == pytest.approx(900.0, rel=1e-4)
-    assert ev.transfer["summary"]["max_error"]["mean"] < 1e-8
-    comp = {r["method"]: r for r in ev.comparison}
-    assert comp["b"]["max"] < 1e-8 and comp["d"]["max"] < 1e-8  # k1 known / several frames: exact
-    assert comp["c"]["n"] == 0 and comp["e"]["n"] == 0  # no fixed probe, no force columns: not run, reported
-    assert ev.virtual_sensor == []
-    assert {f["method"] for f in ev.failures["comparison"]} == {"c", "e"}
+    assert ev.transfer.k1 == pytest.approx(1.3, rel=1e-5)
+    assert ev.transfer.k0 == pytest.approx(900.0, rel=1e-4)
+    assert ev.transfer.max_error.mean < 1e-8
+    comp = {r.method: r for r in ev.comparison}
+    assert comp["b"].max.mean < 1e-8 and comp["d"].max.mean < 1e-8  # k1 known / several frames: exact
+    assert comp["c"].n == 0 and comp["e"].n == 0  # no fixed probe, no force columns: not run, reported
+    assert ev.virtual_sensor == ()
+    assert {f.method for f in ev.failures_of("comparison")} == {"c", "e"}
 
 
 def test_unreachable_observation_is_counted_not_hidden(tmp_path):
     root = _lumped_dataset(tmp_path / "e", negative_at=80.0)
     ev = evaluate(dataset.load(root), EvaluationSettings(sweep_start=0.08, sweep_stop=0.08, observation_window=0.0))
-    assert [f["insertion"] for f in ev.failures["fig11"]] == ["2"]
-    assert "deflection" in ev.failures["fig11"][0]["reason"]
-    assert ev.fig12["rows"][0]["n"] == 2
+    assert [f.insertion for f in ev.failures_of("fig11")] == ["2"]
+    assert "deflection" in ev.failures_of("fig11")[0].reason
+    assert ev.fig12.rows[0].n == 2
 
 
 def test_tip_load_unknown_is_a_clear_error(tmp_path):
@@ -134,27 +136,27 @@ def test_end_to_end_numbers_within_bounds(gelatin):
     assert ev.tip_load == pytest.approx(3.136, rel=0.15)  # from three thin-sample trials
     assert "thin-sample" in ev.tip_load_source
     assert not ev.failures
-    rows = ev.fig12["rows"]
-    assert [round(r["sampled_depth"] * 1e3) for r in rows] == [30, 52, 74, 96, 118, 140]
-    assert rows[0]["max_error"] > rows[-1]["max_error"]  # a deeper image predicts better
-    assert all(r["max_error"] < 1.5e-3 for r in rows[1:])
-    assert ev.fig12["minimum_depth"]["max_error<2mm"]["depth"] <= 0.052
-    for r in ev.fig11["insertions"]:
-        assert r["errors"].max < 1.5e-3
-        assert r["errors"].mean <= r["errors"].max
+    rows = ev.fig12.rows
+    assert [round(r.sampled_depth * 1e3) for r in rows] == [30, 52, 74, 96, 118, 140]
+    assert rows[0].max_error.mean > rows[-1].max_error.mean  # a deeper image predicts better
+    assert all(r.max_error.mean < 1.5e-3 for r in rows[1:])
+    assert ev.fig12.depth_below("max_error", 2e-3) <= 0.052
+    for r in ev.fig11.insertions:
+        assert r.errors.max < 1.5e-3
+        assert r.errors.mean <= r.errors.max
     t2 = ev.table2
-    assert t2["k1"]["n"] == 3 * 5 and 0.0 <= t2["k1"]["mean"] <= 4.0
-    assert t2["max"]["mean"] < 1.5e-3
-    assert len(ev.transfer["rows"]) == 2 and ev.transfer["summary"]["max_error"]["mean"] < 2e-3
+    assert t2.k1.n == 3 * 5 and 0.0 <= t2.k1.mean <= 4.0
+    assert t2.max_error.mean < 1.5e-3
+    assert len(ev.transfer.rows) == 2 and ev.transfer.max_error.mean < 2e-3
     # Lehmann et al. Table I: three models at 60 and 120 mm, |δ̄| the mean true deflection there
-    assert [(r["model"], round(r["depth"] * 1e3)) for r in ev.virtual_sensor] == [(1, 60), (2, 60), (3, 60), (1, 120), (2, 120), (3, 120)]
+    assert [(r.model, round(r.depth * 1e3)) for r in ev.virtual_sensor] == [(1, 60), (2, 60), (3, 60), (1, 120), (2, 120), (3, 120)]
     truth120 = np.mean([np.interp(0.12, i.depth, i.true_tip_deflection) for i in ds.insertions])
-    assert ev.virtual_sensor[-1]["mean_abs_deflection"] == pytest.approx(abs(truth120), rel=1e-9)
-    assert all(r["mae"] < 2e-3 for r in ev.virtual_sensor)
-    comp = {r["method"]: r for r in ev.comparison}
-    assert set(comp) == set("abcde") and all(r["n"] == 2 for r in comp.values())
-    assert all(r["max"] < 3e-3 for r in comp.values())
-    assert sum(r["future_mean_best"] for r in comp.values()) == 1
+    assert ev.virtual_sensor[-1].mean_abs_deflection == pytest.approx(abs(truth120), rel=1e-9)
+    assert all(r.mae < 2e-3 for r in ev.virtual_sensor)
+    comp = {r.method: r for r in ev.comparison}
+    assert set(comp) == set("abcde") and all(r.n == 2 for r in comp.values())
+    assert all(r.max.mean < 3e-3 for r in comp.values())
+    assert sum("future_mean" in r.best for r in comp.values()) == 1
 
 
 def test_report_is_written_completely_and_not_over_a_folder(gelatin, tmp_path):
@@ -167,7 +169,7 @@ def test_report_is_written_completely_and_not_over_a_folder(gelatin, tmp_path):
     html = (out / "report.html").read_text()
     assert "<table>" in html and "fig12.png" in html
     fig12 = np.genfromtxt(out / "fig12.csv", delimiter=",", names=True)
-    assert fig12["max_error_mm"][0] == pytest.approx(ev.fig12["rows"][0]["max_error"] * 1e3, rel=1e-5)
+    assert fig12["max_error_mm"][0] == pytest.approx(ev.fig12.rows[0].max_error.mean * 1e3, rel=1e-5)
     with pytest.raises(FileExistsError, match="not empty"):
         write_report(ev, out)
 
@@ -181,10 +183,10 @@ def test_measured_reference_with_dropouts_keeps_every_table(tmp_path):
     root = dataset.write(tmp_path / "e", META, [dataset.InsertionTable(str(i), cols) for i in (1, 2)])
     ev = evaluate(dataset.load(root), EvaluationSettings(sweep_start=0.06, sweep_stop=0.12, sweep_step=0.06))
     assert ev.reference == "measured"
-    assert len(ev.virtual_sensor) == 6 and all(np.isfinite(r["mae"]) for r in ev.virtual_sensor)
+    assert len(ev.virtual_sensor) == 6 and all(np.isfinite(r.mae) for r in ev.virtual_sensor)
     # the sampled frames at 60 and 120 mm are missing: the nearest measured frame within 2 mm is used
-    assert [r["n"] for r in ev.fig12["rows"]] == [2, 2]
-    assert not ev.failures.get("fig12")
+    assert [r.n for r in ev.fig12.rows] == [2, 2]
+    assert not ev.failures_of("fig12")
 
 
 # ---------------------------------------------------------------------- measured against the truth
@@ -199,17 +201,17 @@ def test_measurement_errors_by_hand(tmp_path):
     cols = {"depth_mm": d, "tip_deflection_mm": meas, "true_tip_deflection_mm": truth,
             "probe_deflection_mm": probe, "true_probe_deflection_mm": probe_true}
     root = dataset.write(tmp_path / "e", meta, [dataset.InsertionTable("1", cols)])
-    rows = {r["column"]: r for r in measurement_errors(dataset.load(root))}
+    rows = {r.column: r for r in measurement_errors(dataset.load(root))}
     assert set(rows) == {"tip_deflection_mm", "probe_deflection_mm"}  # no us/camera columns: not listed
     tip = rows["tip_deflection_mm"]
     e = np.array([0.0, 0.1, -0.2, 0.3]) * 1e-3
-    assert (tip["expected"], tip["measured"], tip["source"]) == (5, 4, "")
-    assert tip["median"] == pytest.approx(0.15e-3) and tip["max"] == pytest.approx(0.3e-3)
-    assert tip["p95"] == pytest.approx(np.percentile(np.abs(e), 95))
-    assert tip["bias"] == pytest.approx(0.05e-3) and tip["rms"] == pytest.approx(np.sqrt(np.mean(e**2)))
+    assert (tip.expected, tip.measured, tip.source) == (5, 4, "")
+    assert tip.median == pytest.approx(0.15e-3) and tip.max == pytest.approx(0.3e-3)
+    assert tip.p95 == pytest.approx(np.percentile(np.abs(e), 95))
+    assert tip.bias == pytest.approx(0.05e-3) and tip.rms == pytest.approx(np.sqrt(np.mean(e**2)))
     pr = rows["probe_deflection_mm"]
-    assert (pr["expected"], pr["measured"]) == (3, 3)  # frames before the plane have no truth
-    assert pr["max"] == pytest.approx(0.2e-3) and pr["bias"] == pytest.approx(0.1e-3)
+    assert (pr.expected, pr.measured) == (3, 3)  # frames before the plane have no truth
+    assert pr.max == pytest.approx(0.2e-3) and pr.bias == pytest.approx(0.1e-3)
 
 
 def test_measurement_errors_count_only_frames_with_an_image(tmp_path):
@@ -223,5 +225,5 @@ def test_measurement_errors_count_only_frames_with_an_image(tmp_path):
                                            "deflection_column": "tip_deflection_mm"}})
     root = dataset.write(tmp_path / "e", meta, [dataset.InsertionTable("1", cols)], force=True)
     (row,) = measurement_errors(dataset.load(root))
-    assert (row["source"], row["expected"], row["measured"]) == ("us_image", 2, 1)
-    assert row["median"] == pytest.approx(0.1e-3)
+    assert (row.source, row.expected, row.measured) == ("us_image", 2, 1)
+    assert row.median == pytest.approx(0.1e-3)

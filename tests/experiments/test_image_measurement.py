@@ -15,7 +15,8 @@ import pytest
 from click.testing import CliRunner
 
 from needlebend.experiments import dataset
-from needlebend.experiments.evaluation import EvaluationSettings, evaluate, image_chain
+from needlebend.experiments.chain import image_chain
+from needlebend.experiments.evaluation import EvaluationSettings, evaluate
 from needlebend.experiments.simulate import CameraView, ImageMeasurement, _arc_curvature, frame_reference, simulate_experiment
 from needlebend.imaging.io import read_sequence
 from needlebend.experiments.presets import PRESETS
@@ -137,14 +138,14 @@ def test_same_seed_same_insertions_with_and_without_images(camera_ds, tmp_path):
 def test_evaluate_runs_on_image_measured_deflections(us_ds):
     _, ds = us_ds
     ev = evaluate(ds, EvaluationSettings(sweep_start=0.06, sweep_stop=0.14, sweep_step=0.08))
-    assert ev.reference == "truth" and not ev.failures.get("fig11")
-    rows = {r["column"]: r for r in ev.measurement}
-    assert rows["tip_deflection_mm"]["source"] == "us_image" and rows["probe_deflection_mm"]["source"] == "probe_image"
-    assert 0.9 < rows["tip_deflection_mm"]["measured"] / rows["tip_deflection_mm"]["expected"] <= 1.0
-    assert rows["tip_deflection_mm"]["median"] < 0.06e-3
-    assert all(r["max_error"] < 2e-3 for r in ev.fig12["rows"])
-    comp = {r["method"]: r for r in ev.comparison}
-    assert comp["c"]["n"] == 1 and comp["d"]["n"] == 1  # the fixed probe's and the tip's tracked frames were used
+    assert ev.reference == "truth" and not ev.failures_of("fig11")
+    rows = {r.column: r for r in ev.measurement}
+    assert rows["tip_deflection_mm"].source == "us_image" and rows["probe_deflection_mm"].source == "probe_image"
+    assert 0.9 < rows["tip_deflection_mm"].measured / rows["tip_deflection_mm"].expected <= 1.0
+    assert rows["tip_deflection_mm"].median < 0.06e-3
+    assert all(r.max_error.mean < 2e-3 for r in ev.fig12.rows)
+    comp = {r.method: r for r in ev.comparison}
+    assert comp["c"].n == 1 and comp["d"].n == 1  # the fixed probe's and the tip's tracked frames were used
 
 
 # ---------------------------------------------------------------------- pieces and refusals

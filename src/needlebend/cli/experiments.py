@@ -168,10 +168,10 @@ def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n
         write_report(ev, folder, force=force, command=command, dataset_path=str(dataset))
     except FileExistsError as exc:
         raise click.UsageError(str(exc)) from None
-    m = ev.fig12["minimum_depth"]
+    below = ev.fig12.depth_below
     click.echo(f"report written to {folder / 'report.md'} (and report.html): Q = {ev.tip_load:.4g} N, reference {ev.reference}; "
-               f"error < 2 mm from D = {m.get('max_error<2mm', {}).get('depth', math.nan) * 1e3:g} mm, "
-               f"< 1 mm from D = {m.get('max_error<1mm', {}).get('depth', math.nan) * 1e3:g} mm")
+               f"error < 2 mm from D = {below('max_error', 2e-3) * 1e3:g} mm, "
+               f"< 1 mm from D = {below('max_error', 1e-3) * 1e3:g} mm")
 
 
 @click.command("demo-chain")
@@ -185,68 +185,31 @@ def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n
 def demo_chain_cmd(plot, force, as_json, preset, seed, sampled_depth_mm, keep):
     """The whole chain on one simulated insertion: transverse frames → tracked deflection → identification
     from the frame at the sampled depth → predicted path to the final depth against the truth."""
-    import tempfile
-    import time
-
     import numpy as np
 
-    from ..experiments.evaluation import image_chain
-    from ..experiments.simulate import ImageMeasurement, simulate_experiment
+    from ..experiments.chain import DEMO_STEPS, demo_chain
 
-    started = time.perf_counter()
-    p = PRESETS[preset]
-    final_mm = p.final_depth * 1e3
+    final_mm = PRESETS[preset].final_depth * 1e3
     if not (math.isfinite(sampled_depth_mm) and 0 < sampled_depth_mm <= final_mm):
         raise click.UsageError(f"--sampled-depth-mm must be in (0, {final_mm:g}] mm, the final depth (got {sampled_depth_mm:g})")
     if seed < 0:
         raise click.UsageError(f"--seed must be >= 0 (got {seed})")
     out = output_file("--plot", plot, force)
     folder = _out_folder(keep, force, "--dataset") if keep is not None else None
-    measure = ImageMeasurement.for_preset(p, tip_source="ultrasound")
-    with tempfile.TemporaryDirectory(prefix="needlebend-chain-") as tmp:
-        root = folder if folder is not None else Path(tmp) / "experiment"
-        t0 = time.perf_counter()
-        simulate_experiment(p, 1, root, seed=seed, force=force, probe_plane_depth=None, measure=measure)
-        t1 = time.perf_counter()
-        ds = ds_mod.load(root)
-        try:
-            r = image_chain(ds, 0, "us_image", sampled_depth_mm * 1e-3)
-        except ValueError as exc:
-            raise click.UsageError(f"--sampled-depth-mm {sampled_depth_mm:g}: {str(exc).splitlines()[0]}") from None
-        t2 = time.perf_counter()
-        if out is not None:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            from ..experiments.report import plot_chain
-
-            plot_chain(r, out, title=f"{preset}, seed {seed}: one frame at {r.observation[0] * 1e3:g} mm → path to {final_mm:g} mm")
-    t3 = time.perf_counter()
-    d_mm = r.depth * 1e3
-    err = r.error * 1e3
-    tr_err = (r.tracked - r.truth) * 1e3
-    res = r.identification
-    timings = {"simulate_render_write_s": t1 - t0, "read_frames_s": r.timings["read"], "track_s": r.timings["track"],
-               "identify_predict_s": r.timings["identify"], "figure_s": t3 - t2, "total_s": t3 - started}
-    show = np.flatnonzero((np.abs(d_mm / 10.0 - np.round(d_mm / 10.0)) < 1e-6) | (np.abs(r.depth - r.observation[0]) < 1e-9))
-
-    def rnd(a):
-        return [None if not np.isfinite(v) else round(float(v), 4) for v in a]
-
+    try:
+        run = demo_chain(preset, seed=seed, sampled_depth=sampled_depth_mm * 1e-3, plot=out, keep=folder, force=force)
+    except ValueError as exc:
+        raise click.UsageError(f"--sampled-depth-mm {sampled_depth_mm:g}: {str(exc).splitlines()[0]}") from None
     if as_json:
-        click.echo(json.dumps({
-            "preset": preset, "seed": seed, "tip_load_n": r.tip_load, "insertion": r.insertion,
-            "observation_mm": [r.observation[0] * 1e3, r.observation[1] * 1e3], "k0": res.k0, "k1": res.k1,
-            "depths_mm": rnd(d_mm), "true_mm": rnd(r.truth * 1e3), "tracked_mm": rnd(r.tracked * 1e3),
-            "predicted_mm": rnd(r.predicted * 1e3), "error_mm": rnd(err),
-            "max_abs_error_mm": float(np.nanmax(np.abs(err))), "error_at_final_mm": float(err[-1]),
-            "tracking_median_abs_error_mm": float(np.nanmedian(np.abs(tr_err))), "found_fraction": r.found_fraction,
-            "frames": int(r.depth.size), "timings": timings, "plot": str(out) if out is not None else None,
-            "dataset": str(folder) if folder is not None else None}))
+        click.echo(json.dumps(run.as_dict()))
         return
     from rich.table import Table
 
+    r, res = run.result, run.result.identification
+    err, tr_err = r.error * 1e3, r.tracking_error * 1e3
     console = Console()
     console.print(f"[bold]{preset}[/bold], seed {seed}: one simulated insertion, {r.depth.size} transverse frames\n"
-                  f"  (probe following the tip, a frame every {measure.us_step * 1e3:g} mm)\n"
+                  f"  (probe following the tip, a frame every {run.us_step * 1e3:g} mm)\n"
                   f"tracked: needle found in {100 * r.found_fraction:.0f} % of the frames, "
                   f"error median {np.nanmedian(np.abs(tr_err)):.3f} mm, max {np.nanmax(np.abs(tr_err)):.3f} mm\n"
                   f"identified from the frame at {r.observation[0] * 1e3:g} mm (tracked {r.observation[1] * 1e3:.3f} mm),\n"
@@ -259,16 +222,14 @@ def demo_chain_cmd(plot, force, as_json, preset, seed, sampled_depth_mm, keep):
     def f(v):
         return "—" if not np.isfinite(v) else f"{v:.3f}"
 
-    for j in show:
+    for j in run.shown:
         mark = " *" if abs(r.depth[j] - r.observation[0]) < 1e-9 else ""
-        table.add_row(f"{d_mm[j]:g}{mark}", f(r.truth[j] * 1e3), f(r.tracked[j] * 1e3), f(r.predicted[j] * 1e3), f(err[j]))
+        table.add_row(f"{r.depth[j] * 1e3:g}{mark}", f(r.truth[j] * 1e3), f(r.tracked[j] * 1e3), f(r.predicted[j] * 1e3), f(err[j]))
     console.print(table)
     console.print(f"* the frame used. Prediction error over 0–{final_mm:g} mm: max {np.nanmax(np.abs(err)):.3f} mm,\n"
                   f"  at {final_mm:g} mm {err[-1]:+.3f} mm (truth {r.truth[-1] * 1e3:.3f} mm)")
-    labels = {"simulate_render_write_s": "simulate + render + write", "read_frames_s": "read", "track_s": "track",
-              "identify_predict_s": "identify + predict", "figure_s": "figure"}
-    parts = [f"{labels[k]} {timings[k]:.2f} s" for k in labels]
-    console.print("runtime: " + ", ".join(parts[:3]) + ",\n  " + ", ".join(parts[3:]) + f"; total {timings['total_s']:.2f} s")
+    parts = [f"{label} {run.timings[k]:.2f} s" for k, label in DEMO_STEPS]
+    console.print("runtime: " + ", ".join(parts[:3]) + ",\n  " + ", ".join(parts[3:]) + f"; total {run.timings['total_s']:.2f} s")
     if out is not None:
         console.print(f"figure written to {out}")
     if folder is not None:

@@ -80,29 +80,38 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize
 
-from .dataset import Dataset
-from ..model.identification import identify
+from ..model.identification import Identification, identify, identify_fixed_plane
 from ..model.lumped import LumpedModel
-from .metrics import table_one
 from ..sensing.recordings import savgol
 from ..sensing.tip_load import identify_tip_load
 from ..sensing.virtual_sensor import estimate_tip_deflection
+from .dataset import Dataset
+from .evaluation_results import (COMPARISON_COLUMNS, COMPARISON_METHODS, ComparisonRow, Evaluation, Failure, Fig11,
+                                 Fig11Insertion, Fig12, Fig12Row, Table2, ThresholdDepth, Transfer, TransferRow,
+                                 VirtualSensorRow)
+from .measurement import measurement_errors
+from .metrics import PathErrors, errors_of_path, min_depth_below, summarize, table_one
 
 __all__ = [
-    "ChainResult",
-    "EvaluationSettings",
+    "COMPARISON_METHODS",
+    "ComparisonRow",
     "Evaluation",
-    "PathErrors",
-    "errors_of_path",
+    "EvaluationSettings",
+    "Failure",
+    "Fig11",
+    "Fig11Insertion",
+    "Fig12",
+    "Fig12Row",
+    "Table2",
+    "ThresholdDepth",
+    "Transfer",
+    "TransferRow",
+    "VirtualSensorRow",
     "evaluate",
-    "image_chain",
-    "measurement_errors",
-    "min_depth_below",
     "reference_of",
 ]
 
@@ -170,65 +179,7 @@ class EvaluationSettings:
         return self.sweep_start + self.sweep_step * np.arange(n + 1)
 
 
-@dataclass(frozen=True)
-class PathErrors:
-    """Errors of one predicted path against the reference, m (module docstring).
-
-    Attributes
-    ----------
-    max, mean, end : float
-        ε_max, ε_mean, ε_end.
-    past_mean, future_mean : float
-        Mean |e| over 0 < d <= D and D < d <= d_end (NaN if empty).
-    """
-
-    max: float
-    mean: float
-    end: float
-    past_mean: float = math.nan
-    future_mean: float = math.nan
-
-
-def errors_of_path(predicted, reference, depth, final_depth: float, split: float | None = None) -> PathErrors:
-    """ε_max, ε_mean, ε_end (and past/future means) over frames 0 < d <= final_depth.
-
-    Frames where either array is NaN are left out; ε_end is taken at the
-    deepest frame <= final_depth with a reference.
-    """
-    p = np.asarray(predicted, dtype=float)
-    r = np.asarray(reference, dtype=float)
-    d = np.asarray(depth, dtype=float)
-    if not (p.shape == r.shape == d.shape):
-        raise ValueError(f"predicted, reference and depth must have one shape (got {p.shape}, {r.shape}, {d.shape})")
-    sel = (d > 0) & (d <= final_depth + 1e-12) & np.isfinite(p) & np.isfinite(r)
-    if not sel.any():
-        nan = math.nan
-        return PathErrors(nan, nan, nan, nan, nan)
-    e = np.abs(p[sel] - r[sel])
-    ds = d[sel]
-    past = fut = math.nan
-    if split is not None:
-        past = float(e[ds <= split].mean()) if np.any(ds <= split) else math.nan
-        fut = float(e[ds > split].mean()) if np.any(ds > split) else math.nan
-    return PathErrors(float(e.max()), float(e.mean()), float(e[np.argmax(ds)]), past, fut)
-
-
-def min_depth_below(depths, values, threshold: float) -> float:
-    """Smallest sampled depth from which on every value is below ``threshold`` (NaN if none).
-
-    NaN values count as not below.
-    """
-    d = np.asarray(depths, dtype=float)
-    v = np.asarray(values, dtype=float)
-    ok = np.isfinite(v) & (v < threshold)
-    if not ok[-1]:
-        return math.nan
-    j = len(ok) - 1
-    while j > 0 and ok[j - 1]:
-        j -= 1
-    return float(d[j])
-
-
+# ---------------------------------------------------------------------- pieces
 def reference_of(ins, mode: str) -> tuple[np.ndarray, str]:
     """The reference deflection of an insertion and which it is ('truth' or 'measured')."""
     if mode in ("auto", "truth") and ins.true_tip_deflection is not None:
@@ -238,63 +189,6 @@ def reference_of(ins, mode: str) -> tuple[np.ndarray, str]:
     return ins.tip_deflection, "measured"
 
 
-def _stats(values) -> dict:
-    v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return {"mean": math.nan, "std": math.nan, "n": 0}
-    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else math.nan, "n": int(v.size)}
-
-
-@dataclass(frozen=True, eq=False)
-class Evaluation:
-    """Everything :func:`evaluate` computed; SI units; tables as lists of row dicts.
-
-    Attributes
-    ----------
-    dataset_name : str
-    settings : EvaluationSettings
-    tip_load : float
-        Q used, N; ``tip_load_source`` says where it came from.
-    tip_load_source : str
-    tip_load_std : float
-        Trial σ of Q from the thin-sample recordings (NaN otherwise), N.
-    reference : str
-        'truth' or 'measured'.
-    depths : ndarray
-        Frame depths of the first insertion, m (every insertion has its own in ``fig11``).
-    fig11 : dict
-    fig12 : dict
-    table2 : dict
-    transfer : dict
-    virtual_sensor : list of dict
-    comparison : list of dict
-    failures : dict
-        Failed identifications per protocol.
-    measurement : list of dict
-        Measured deflections against the truth (:func:`measurement_errors`).
-    """
-
-    dataset_name: str
-    settings: EvaluationSettings
-    tip_load: float
-    tip_load_source: str
-    tip_load_std: float
-    reference: str
-    fig11: dict
-    fig12: dict
-    table2: dict
-    transfer: dict
-    virtual_sensor: list
-    comparison: list
-    failures: dict = field(default_factory=dict)
-    measurement: list = field(default_factory=list)
-
-    def settings_dict(self) -> dict:
-        return asdict(self.settings)
-
-
-# ---------------------------------------------------------------------- pieces
 def _tip_load(ds: Dataset, st: EvaluationSettings) -> tuple[float, str, float]:
     if st.tip_load is not None:
         return float(st.tip_load), "given", math.nan
@@ -308,7 +202,7 @@ def _tip_load(ds: Dataset, st: EvaluationSettings) -> tuple[float, str, float]:
         return summary.transverse_load, f"thin-sample recordings ({len(recs)} trials, Rossa et al. eq. 15)", summary.transverse_load_std
     q = ds.metadata["tissue"].get("tip_load_n")
     if q is None:
-        raise ValueError("the tip load is unknown: give it (--tip-load-n), tissue.tip_load_n in metadata.json, "
+        raise ValueError("the tip load is unknown: give it (tip_load), tissue.tip_load_n in metadata.json, "
                          "or thin-sample recordings (axial_force_table)")
     return float(q), "metadata tissue.tip_load_n", float(ds.metadata["tissue"].get("tip_load_std_n", math.nan))
 
@@ -323,7 +217,7 @@ def _observation(ins, depth: float, window: float):
     return float(d[j]), float(v[j])
 
 
-def _one_image(model, q, ins, depth, window, k1=None):
+def _one_image(model, q, ins, depth, window, k1=None) -> tuple[Identification | None, str]:
     obs = _observation(ins, depth, window)
     if obs is None:
         return None, "no measured frame near the sampled depth"
@@ -335,7 +229,7 @@ def _one_image(model, q, ins, depth, window, k1=None):
         return None, str(exc).splitlines()[0]
 
 
-def _calibrate(model, q, ins, min_depth, max_depth=math.inf):
+def _calibrate(model, q, ins, min_depth, max_depth=math.inf) -> tuple[Identification | None, str]:
     d, v = ins.depth, ins.tip_deflection
     sel = np.isfinite(v) & (d >= min_depth) & (d <= max_depth + 1e-12) & (v > 0)
     if sel.sum() < 2:
@@ -349,36 +243,19 @@ def _calibrate(model, q, ins, min_depth, max_depth=math.inf):
         return None, str(exc).splitlines()[0]
 
 
-def _shaft_at_plane(model: LumpedModel, q, k0, k1, depths, plane):
-    """Lumped model's lateral shaft position at tissue depth ``plane`` for each insertion depth."""
-    L = model.needle.length
-    out = np.empty(len(depths))
-    for j, d in enumerate(depths):
-        sh = model.shape(float(d), q, k0, k1)
-        out[j] = np.interp(L - d + plane, sh.axial, sh.lateral)
-    return out
-
-
-def _fixed_probe_fit(model, q, ins, plane, max_depth, start):
-    """(k0, k1) by least squares on a fixed probe's shaft offsets, frames plane <= d <= max_depth."""
+def _fixed_probe_fit(model, q, ins, plane, max_depth, start) -> tuple[Identification | None, str]:
+    """(k0, k1) by least squares on a fixed probe's shaft offsets, frames plane <= d <= max_depth
+    (:func:`needlebend.model.identification.identify_fixed_plane`)."""
     if ins.probe_deflection is None or plane is None:
         return None, "no fixed-probe frames"
     d, p = ins.depth, ins.probe_deflection
     sel = np.isfinite(p) & (d >= plane) & (d <= max_depth + 1e-12)
     if sel.sum() < 3:
         return None, "fewer than three fixed-probe frames"
-    dd, pp = d[sel], p[sel]
-    scale = max(float(np.max(np.abs(pp))), 1e-6)
-
-    def residual(x):
-        return (_shaft_at_plane(model, q, math.exp(x[0]), x[1], dd, plane) - pp) / scale
-
-    x0 = [math.log(max(start[0], 1e-300)), start[1]]
     try:
-        sol = optimize.least_squares(residual, x0, bounds=([x0[0] - 20.0, 0.0], [x0[0] + 20.0, 4.0]), xtol=1e-10, ftol=1e-10)
+        return identify_fixed_plane(model, q, plane, np.column_stack([d[sel], p[sel]]), start=start), ""
     except ValueError as exc:
         return None, str(exc).splitlines()[0]
-    return (math.exp(sol.x[0]), float(sol.x[1])), ""
 
 
 def _virtual_sensor(ds: Dataset, ins, model_number: int, window: int):
@@ -396,196 +273,211 @@ def _virtual_sensor(ds: Dataset, ins, model_number: int, window: int):
     return r.tip_deflection
 
 
-#: Measured deflection columns and the truth each is compared with (InsertionData attributes).
-MEASURED_COLUMNS = (
-    ("tip_deflection_mm", "tip_deflection", "true_tip_deflection"),
-    ("us_tip_deflection_mm", "us_tip_deflection", "true_tip_deflection"),
-    ("camera_tip_deflection_mm", "camera_tip_deflection", "true_tip_deflection"),
-    ("probe_deflection_mm", "probe_deflection", "true_probe_deflection"),
-)
-
-
-def measurement_errors(ds: Dataset) -> list[dict]:
-    """Measured deflections against the truth, per column over all insertions (module docstring).
-
-    Returns
-    -------
-    list of dict
-        One row per measured column that has a truth in every insertion:
-        ``column``, ``source`` (the image column it was measured from, or ""),
-        ``expected``, ``measured`` (frame counts), ``median``, ``p95``,
-        ``max``, ``bias``, ``rms`` (m; NaN when nothing was measured).
-    """
-    from_images = {v.get("deflection_column"): k for k, v in ds.metadata.get("images", {}).items()}
-    out = []
-    for column, attr, truth_attr in MEASURED_COLUMNS:
-        pairs = [(getattr(ins, attr), getattr(ins, truth_attr), ins) for ins in ds.insertions]
-        if any(m is None or t is None for m, t, _ in pairs):
-            continue
-        source = from_images.get(column, "")
-        errs, expected = [], 0
-        for m, t, ins in pairs:
-            if source and source in ins.images:
-                has = np.array([p is not None for p in ins.images[source]]) & np.isfinite(t)
-            else:
-                has = np.isfinite(t)
-            expected += int(has.sum())
-            ok = has & np.isfinite(m)
-            errs.append(m[ok] - t[ok])
-        e = np.concatenate(errs) if errs else np.empty(0)
-        a = np.abs(e)
-        nan = math.nan
-        out.append({"column": column, "source": source, "expected": expected, "measured": int(e.size),
-                    "median": float(np.median(a)) if a.size else nan, "p95": float(np.percentile(a, 95)) if a.size else nan,
-                    "max": float(a.max()) if a.size else nan, "bias": float(e.mean()) if a.size else nan,
-                    "rms": float(np.sqrt(np.mean(e * e))) if a.size else nan})
-    return out
-
-
-# ---------------------------------------------------------------------- one insertion, frames to prediction
 @dataclass(frozen=True, eq=False)
-class ChainResult:
-    """The chain of :func:`image_chain` for one insertion; SI units.
+class _Context:
+    """What every protocol shares: the dataset, the model, Q, the references and the one-image fits by D."""
 
-    Attributes
-    ----------
-    insertion : str
-    depth : ndarray
-        Depths of the frames, m.
-    truth, tracked, predicted : ndarray
-        True, tracked (NaN where the needle was not found) and predicted tip deflection, m.
-    observation : (float, float)
-        (depth, tracked deflection) used for the identification, m.
-    identification : Identification
-    tip_load : float
-        Q, N.
-    frame : ndarray
-        The frame at the observation.
-    frame_spacing, frame_origin : (float, float)
-        Its pixel spacing and the position of pixel (0, 0), m.
-    frame_tracked, frame_truth : (float, float)
-        Tracked and true needle centre in that frame, m (image coordinates).
-    found_fraction : float
-        Frames in which the tracker found the needle.
-    timings : dict
-        Seconds per step ("read", "track", "identify").
-    """
-
-    insertion: str
-    depth: np.ndarray
-    truth: np.ndarray
-    tracked: np.ndarray
-    predicted: np.ndarray
-    observation: tuple
-    identification: object
-    tip_load: float
-    frame: np.ndarray
-    frame_spacing: tuple
-    frame_origin: tuple
-    frame_tracked: tuple
-    frame_truth: tuple
-    found_fraction: float
-    timings: dict
+    ds: Dataset
+    settings: EvaluationSettings
+    model: LumpedModel
+    q: float
+    refs: tuple
+    fits: dict
 
     @property
-    def error(self) -> np.ndarray:
-        """Predicted minus true deflection, m."""
-        return self.predicted - self.truth
+    def final_depth(self) -> float:
+        return self.ds.final_depth
+
+    def path(self, res: Identification, ins) -> np.ndarray:
+        return res.tip_path(np.clip(ins.depth, 0.0, self.ds.needle.length))
+
+    def one_image(self, depth: float) -> list:
+        """Per insertion, (Identification or None, reason) of the pattern search on the one image at ``depth``."""
+        return self.fits[_depth_key(depth)]
 
 
-def image_chain(ds: Dataset, insertion: int | str = 0, column: str = "us_image", sampled_depth: float = 0.040,
-                tip_load: float | None = None, k1: float | None = None, n_links: int = 50, scheme: str = "hencky",
-                window: float = 2e-3) -> ChainResult:
-    """Transverse frames → tracked deflection → identification from one frame → predicted path, for one insertion.
-
-    The frames of ``column`` (a transverse sequence described in the metadata's
-    ``images`` block) are read back from the dataset and tracked with
-    :func:`needlebend.imaging.transverse.track` from the unbent axis (``axis_mm``);
-    the lateral offset is the tip deflection. (k0, k1) are identified from the
-    tracked deflection at ``sampled_depth`` (the nearest tracked frame within
-    ``window``) by the paper's pattern search, or k0 alone when ``k1`` is
-    given; the path is predicted at every frame depth and compared with the
-    truth ``true_tip_deflection_mm``.
-
-    Parameters
-    ----------
-    ds : Dataset
-    insertion : int or str
-        Index or id.
-    column : str
-    sampled_depth : float
-        m.
-    tip_load : float, optional
-        Q, N; default the metadata's ``tissue.tip_load_n`` (Rossa et al. Table I for the presets).
-    k1 : float, optional
-    n_links : int
-    scheme : str
-    window : float
-        m.
-
-    Returns
-    -------
-    ChainResult
-
-    Raises
-    ------
-    ValueError
-        No such insertion or column, no truth, no tracked frame near the
-        sampled depth, or an unreachable observation (one line, naming it).
-    """
-    import time
-
-    from .dataset import image_sequence
-    from ..imaging.transverse import track
-
-    if isinstance(insertion, str):
-        found = [i for i in ds.insertions if i.id == insertion]
-        if not found:
-            raise ValueError(f"insertion must be one of {', '.join(i.id for i in ds.insertions)} (got {insertion!r})")
-        ins = found[0]
-    else:
-        if not 0 <= insertion < len(ds.insertions):
-            raise ValueError(f"insertion must be in [0, {len(ds.insertions) - 1}] (got {insertion})")
-        ins = ds.insertions[insertion]
-    if ins.true_tip_deflection is None:
-        raise ValueError(f"insertion {ins.id}: the chain needs the column true_tip_deflection_mm")
-    info = ds.metadata.get("images", {}).get(column)
-    if info is None or info.get("kind") != "transverse":
-        raise ValueError(f"column {column} must be described as a transverse sequence in metadata.json images")
-    q = float(ds.metadata["tissue"].get("tip_load_n", math.nan)) if tip_load is None else float(tip_load)
-    if not (math.isfinite(q) and q > 0):
-        raise ValueError("tip load must be > 0 N: give it or set tissue.tip_load_n in metadata.json")
-    t0 = time.perf_counter()
-    seq, rows, frames = image_sequence(ins, column)
-    spacing = seq.spacing_m or tuple(v * 1e-3 for v in info["pixel_spacing_mm"])
-    axis = tuple(v * 1e-3 for v in info.get("axis_mm", (0.0, 0.0)))
-    t1 = time.perf_counter()
-    stack = seq.frames[frames]
-    start_px = ((axis[0] - seq.origin_m[0]) / spacing[0], (axis[1] - seq.origin_m[1]) / spacing[1])
-    tr = track(stack, spacing, ds.needle.outer_radius, start_px=start_px, origin_m=seq.origin_m, axis_m=axis)
-    t2 = time.perf_counter()
-    depth = ins.depth[rows]
-    tracked = tr.deflection_m[:, 0]
-    truth = ins.true_tip_deflection[rows]
-    ok = np.isfinite(tracked) & (np.abs(depth - sampled_depth) <= window + 1e-12)
-    if not ok.any():
-        raise ValueError(f"sampled depth {sampled_depth * 1e3:g} mm: no tracked frame within {window * 1e3:g} mm")
-    j = np.flatnonzero(ok)[np.argmin(np.abs(depth[ok] - sampled_depth))]
-    obs = (float(depth[j]), float(tracked[j]))
-    model = LumpedModel(ds.needle, n_links=n_links, scheme=scheme)
-    res = identify(model, q, [obs], k1=k1, method="pattern-search" if k1 is None else "root")
-    predicted = res.tip_path(np.clip(depth, 0.0, ds.needle.length))
-    t3 = time.perf_counter()
-    return ChainResult(
-        insertion=ins.id, depth=depth, truth=truth, tracked=tracked, predicted=predicted, observation=obs,
-        identification=res, tip_load=q, frame=np.asarray(stack[j]), frame_spacing=tuple(spacing),
-        frame_origin=tuple(seq.origin_m), frame_tracked=(float(tr.x_m[j]), float(tr.y_m[j])),
-        frame_truth=(axis[0] + float(truth[j]), axis[1]), found_fraction=float(np.mean(tr.found)),
-        timings={"read": t1 - t0, "track": t2 - t1, "identify": t3 - t2},
-    )
+def _depth_key(depth: float) -> int:
+    return int(round(depth * 1e6))  # µm: the sweep's D and the sampled D are one fit when they name one depth
 
 
-# ---------------------------------------------------------------------- the protocol
+def _one_image_fits(model, q, ds: Dataset, depths, window, tick) -> dict:
+    """The pattern search of each insertion at each sampled depth, once per depth (Fig. 11, 12, the comparison)."""
+    fits = {}
+    for depth in depths:
+        key = _depth_key(float(depth))
+        if key in fits:
+            continue
+        row = []
+        for ins in ds.insertions:
+            row.append(_one_image(model, q, ins, float(depth), window))
+            tick()
+        fits[key] = row
+    return fits
+
+
+# ---------------------------------------------------------------------- the protocols
+def fig11(cx: _Context) -> tuple[Fig11, list]:
+    """Rossa et al. Fig. 11 at the sampled depth D (module docstring)."""
+    D = cx.settings.sampled_depth
+    d_end = cx.final_depth
+    rows, failures = [], []
+    for ins, (ref, _), (res, why) in zip(cx.ds.insertions, cx.refs, cx.one_image(D)):
+        if res is None:
+            failures.append(Failure("fig11", ins.id, why))
+            nan_path = np.full(ins.depth.shape, np.nan)
+            rows.append(Fig11Insertion(ins.id, math.nan, math.nan, ins.depth, ref, nan_path, ins.tip_deflection, None, None,
+                                       errors_of_path(nan_path, ref, ins.depth, d_end)))
+            continue
+        pred = cx.path(res, ins)
+        rows.append(Fig11Insertion(ins.id, res.k0, res.k1, ins.depth, ref, pred, ins.tip_deflection,
+                                   tuple(res.observations[0]),
+                                   cx.model.joint_stiffness + cx.model.tissue_stiffness(res.k0, res.k1),
+                                   errors_of_path(pred, ref, ins.depth, d_end)))
+    grid = cx.ds.insertions[0].depth
+    signed = np.array([np.interp(grid, r.depth, r.predicted - r.reference, left=np.nan, right=np.nan) for r in rows])
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # depths where every reference is missing stay NaN
+        mean_err = np.nanmean(signed, axis=0) if np.isfinite(signed).any() else np.full(grid.shape, np.nan)
+        std_err = np.nanstd(signed, axis=0, ddof=1) if len(rows) > 1 else np.full(grid.shape, np.nan)
+    return Fig11(D, tuple(rows), grid, mean_err, std_err, cx.model.joint_arc_from_tip), failures
+
+
+def _sweep(cx: _Context) -> np.ndarray:
+    st = cx.settings
+    return st.sweep[st.sweep <= cx.final_depth + 1e-12]
+
+
+def fig12(cx: _Context) -> tuple[Fig12, list]:
+    """Rossa et al. Fig. 12: ε_v, ε_d, ε_end per sampled depth of the sweep; the depths below each threshold."""
+    d_end = cx.final_depth
+    rows, failures = [], []
+    for D in _sweep(cx):
+        errs = []
+        for ins, (ref, _), (res, why) in zip(cx.ds.insertions, cx.refs, cx.one_image(float(D))):
+            if res is None:
+                failures.append(Failure("fig12", ins.id, why, sampled_depth=float(D)))
+                errs.append(PathErrors(math.nan, math.nan, math.nan))
+            else:
+                errs.append(errors_of_path(cx.path(res, ins), ref, ins.depth, d_end))
+        rows.append(Fig12Row(float(D), summarize([e.max for e in errs]), summarize([e.mean for e in errs]),
+                             summarize([e.end for e in errs])))
+    depths = [r.sampled_depth for r in rows]
+    thresholds = []
+    for thr in cx.settings.thresholds:
+        for crit in ("max_error", "mean_error"):
+            v = min_depth_below(depths, [getattr(r, crit).mean for r in rows], thr)
+            thresholds.append(ThresholdDepth(crit, float(thr), v, v / d_end if math.isfinite(v) else math.nan))
+    return Fig12(tuple(rows), tuple(thresholds), d_end), failures
+
+
+def table2(cx: _Context) -> Table2:
+    """Rossa et al. Table II: k0, k1 and the errors over the sweep's D >= ``table2_min_depth``, every insertion."""
+    st = cx.settings
+    per = {"k0": [], "k1": [], "max": [], "mean": [], "end": []}
+    for D in _sweep(cx):
+        if D < st.table2_min_depth - 1e-12:
+            continue
+        for ins, (ref, _), (res, _why) in zip(cx.ds.insertions, cx.refs, cx.one_image(float(D))):
+            if res is None:
+                continue
+            er = errors_of_path(cx.path(res, ins), ref, ins.depth, cx.final_depth)
+            for key, val in (("k0", res.k0), ("k1", res.k1), ("max", er.max), ("mean", er.mean), ("end", er.end)):
+                per[key].append(val)
+    return Table2(summarize(per["k0"]), summarize(per["k1"]), summarize(per["max"]), summarize(per["mean"]),
+                  summarize(per["end"]), st.table2_min_depth)
+
+
+def calibrations(cx: _Context, tick) -> tuple[list, list]:
+    """Least squares on every measured frame of each insertion (for §VII and the comparison's method (b))."""
+    out, failures = [], []
+    for ins in cx.ds.insertions:
+        res, why = _calibrate(cx.model, cx.q, ins, cx.settings.calibration_min_depth)
+        out.append(res)
+        if res is None:
+            failures.append(Failure("transfer", ins.id, f"calibration: {why}"))
+        tick()
+    return out, failures
+
+
+def transfer(cx: _Context, calib: list) -> Transfer:
+    """Rossa et al. §VII: the first insertion's calibration predicts every later one."""
+    base = calib[0]
+    rows = []
+    if base is not None:
+        for ins, (ref, _) in list(zip(cx.ds.insertions, cx.refs))[1:]:
+            rows.append(TransferRow(ins.id, errors_of_path(cx.path(base, ins), ref, ins.depth, cx.final_depth)))
+    return Transfer(cx.ds.insertions[0].id, base.k0 if base else math.nan, base.k1 if base else math.nan, tuple(rows),
+                    summarize([r.errors.max for r in rows]), summarize([r.errors.mean for r in rows]),
+                    summarize([r.errors.end for r in rows]))
+
+
+def virtual_sensor_estimates(cx: _Context, tick) -> dict:
+    """Lehmann et al.'s estimate of every insertion for each load model (None without force/moment columns)."""
+    est = {m: [] for m in (1, 2, 3)}
+    for ins in cx.ds.insertions:
+        for m in (1, 2, 3):
+            est[m].append(_virtual_sensor(cx.ds, ins, m, cx.settings.smoothing_window))
+        tick()
+    return est
+
+
+def virtual_sensor_table(cx: _Context, est: dict) -> tuple:
+    """Lehmann et al. Table I rows (empty when a recording has no force/moment columns)."""
+    rows = []
+    if not all(e is not None for e in est[1]):
+        return ()
+    for at in cx.settings.table1_depths:
+        if at > cx.final_depth + 1e-12:
+            continue
+        for m in (1, 2, 3):
+            # frames without a reference (dropouts of a measured reference) are left out
+            keep = [np.isfinite(r) & np.isfinite(e) for (r, _), e in zip(cx.refs, est[m])]
+            ent = table_one([e[k] for e, k in zip(est[m], keep)], [r[k] for (r, _), k in zip(cx.refs, keep)],
+                            [i.depth[k] for i, k in zip(cx.ds.insertions, keep)], at)
+            rows.append(VirtualSensorRow(m, float(at), ent.mae, ent.mean_abs_deflection, ent.standard_error, ent.n_trials))
+    return tuple(rows)
+
+
+def comparison(cx: _Context, calib: list, vs_est: dict, tick) -> tuple[tuple, list]:
+    """Every estimator of :data:`COMPARISON_METHODS` on insertions 2…n at the sampled depth D."""
+    D = cx.settings.sampled_depth
+    d_end = cx.final_depth
+    plane = cx.ds.probe_plane_depth
+    errs = {k: [] for k in COMPARISON_METHODS}
+    failures = []
+    fits_a = cx.one_image(D)
+    for t in range(1, len(cx.ds.insertions)):
+        ins, ref = cx.ds.insertions[t], cx.refs[t][0]
+        prev = calib[t - 1]
+        res_a, why_a = fits_a[t]
+        res_b, why_b = (_one_image(cx.model, cx.q, ins, D, cx.settings.observation_window, k1=prev.k1) if prev
+                        else (None, "no earlier calibration"))
+        start = (res_a.k0, res_a.k1) if res_a else (prev.k0, prev.k1) if prev else None
+        res_c, why_c = _fixed_probe_fit(cx.model, cx.q, ins, plane, D, start)
+        res_d, why_d = _calibrate(cx.model, cx.q, ins, cx.settings.calibration_min_depth, D)
+        paths = {k: (cx.path(r, ins) if r is not None else None, why)
+                 for k, r, why in (("a", res_a, why_a), ("b", res_b, why_b), ("c", res_c, why_c), ("d", res_d, why_d))}
+        paths["e"] = (vs_est[3][t], "no force/moment columns")
+        for key, (path, why) in paths.items():
+            errs[key].append(errors_of_path(path, ref, ins.depth, d_end, D) if path is not None else None)
+            if path is None:
+                failures.append(Failure("comparison", ins.id, why, method=key))
+        tick()
+    stats = {}
+    for key in COMPARISON_METHODS:
+        got = [e for e in errs[key] if e is not None]
+        stats[key] = (len(got), {c: summarize([getattr(e, c) for e in got]) for c in COMPARISON_COLUMNS})
+    best = {}
+    for c in COMPARISON_COLUMNS:
+        vals = [s[c].mean if n else math.inf for n, s in stats.values()]
+        best[c] = list(stats)[int(np.nanargmin(vals))] if any(np.isfinite(vals)) else None
+    rows = tuple(ComparisonRow(key, label, stats[key][0], **stats[key][1],
+                               best=frozenset(c for c in COMPARISON_COLUMNS if best[c] == key))
+                 for key, label in COMPARISON_METHODS.items())
+    return rows, failures
+
+
+# ---------------------------------------------------------------------- all of them
 def evaluate(ds: Dataset, settings: EvaluationSettings | None = None, progress=None) -> Evaluation:
     """Run every protocol of the module docstring on a loaded dataset.
 
@@ -604,14 +496,11 @@ def evaluate(ds: Dataset, settings: EvaluationSettings | None = None, progress=N
     st = settings or EvaluationSettings()
     model = LumpedModel(ds.needle, n_links=st.n_links, scheme=st.scheme)
     q, q_source, q_std = _tip_load(ds, st)
-    d_end = ds.final_depth
-    inserts = ds.insertions
-    refs = [reference_of(ins, st.reference) for ins in inserts]
-    ref_kind = refs[0][1]
-    sweep = st.sweep[st.sweep <= d_end + 1e-12]
-    total = len(inserts) * (len(sweep) + 3) + max(len(inserts) - 1, 0)
+    n = len(ds.insertions)
+    sweep = st.sweep[st.sweep <= ds.final_depth + 1e-12]
+    depths = [st.sampled_depth, *map(float, sweep)]
+    total = n * (len({_depth_key(d) for d in depths}) + 2) + max(n - 1, 0)
     done = 0
-    failures: dict[str, list] = {"fig11": [], "fig12": [], "transfer": [], "comparison": []}
 
     def tick():
         nonlocal done
@@ -619,153 +508,14 @@ def evaluate(ds: Dataset, settings: EvaluationSettings | None = None, progress=N
         if progress is not None:
             progress(done, total)
 
-    # ---- Fig. 11
-    D = st.sampled_depth
-    f11 = []
-    for ins, (ref, _) in zip(inserts, refs):
-        res, why = _one_image(model, q, ins, D, st.observation_window)
-        if res is None:
-            failures["fig11"].append({"insertion": ins.id, "reason": why})
-            f11.append({"id": ins.id, "k0": math.nan, "k1": math.nan, "predicted": np.full(ins.depth.shape, np.nan),
-                        "reference": ref, "depth": ins.depth, "errors": errors_of_path(np.nan * ref, ref, ins.depth, d_end)})
-        else:
-            pred = res.tip_path(np.clip(ins.depth, 0.0, ds.needle.length))
-            f11.append({"id": ins.id, "k0": res.k0, "k1": res.k1, "predicted": pred, "reference": ref, "depth": ins.depth,
-                        "observation": tuple(res.observations[0]), "measured": ins.tip_deflection,
-                        "stiffness": model.joint_stiffness + model.tissue_stiffness(res.k0, res.k1),
-                        "errors": errors_of_path(pred, ref, ins.depth, d_end)})
-        tick()
-    grid = inserts[0].depth
-    signed = []
-    for row in f11:
-        e = row["predicted"] - row["reference"]
-        signed.append(np.interp(grid, row["depth"], e, left=np.nan, right=np.nan))
-    signed = np.array(signed)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # depths where every reference is missing stay NaN
-        mean_err = np.nanmean(signed, axis=0) if np.isfinite(signed).any() else np.full(grid.shape, np.nan)
-        std_err = np.nanstd(signed, axis=0, ddof=1) if len(f11) > 1 else np.full(grid.shape, np.nan)
-    fig11 = {"sampled_depth": D, "insertions": f11, "depth": grid, "mean_error": mean_err, "std_error": std_err,
-             "joint_arc_from_tip": model.joint_arc_from_tip}
-
-    # ---- Fig. 12 and Table II
-    rows12 = []
-    per = {"k0": [], "k1": [], "max": [], "mean": [], "end": []}
-    for D_ in sweep:
-        mx, mn, en = [], [], []
-        for ins, (ref, _) in zip(inserts, refs):
-            res, why = _one_image(model, q, ins, float(D_), st.observation_window)
-            if res is None:
-                failures["fig12"].append({"insertion": ins.id, "sampled_depth": float(D_), "reason": why})
-                mx.append(math.nan), mn.append(math.nan), en.append(math.nan)
-            else:
-                er = errors_of_path(res.tip_path(np.clip(ins.depth, 0.0, ds.needle.length)), ref, ins.depth, d_end)
-                mx.append(er.max), mn.append(er.mean), en.append(er.end)
-                if D_ >= st.table2_min_depth - 1e-12:
-                    for key, val in (("k0", res.k0), ("k1", res.k1), ("max", er.max), ("mean", er.mean), ("end", er.end)):
-                        per[key].append(val)
-            tick()
-        smx, smn, sen = _stats(mx), _stats(mn), _stats(en)
-        rows12.append({"sampled_depth": float(D_), "max_error": smx["mean"], "max_error_std": smx["std"],
-                       "mean_error": smn["mean"], "mean_error_std": smn["std"], "end_error": sen["mean"],
-                       "end_error_std": sen["std"], "n": smx["n"]})
-    ds_ = np.array([r["sampled_depth"] for r in rows12])
-    minimum = {}
-    for thr in st.thresholds:
-        for key in ("max_error", "mean_error"):
-            v = min_depth_below(ds_, [r[key] for r in rows12], thr) if rows12 else math.nan
-            minimum[f"{key}<{thr * 1e3:g}mm"] = {"depth": v, "fraction_of_final": v / d_end if math.isfinite(v) else math.nan}
-    fig12 = {"rows": rows12, "minimum_depth": minimum, "final_depth": d_end}
-    table2 = {key: _stats(vals) for key, vals in per.items()}
-    table2["min_sampled_depth"] = st.table2_min_depth
-
-    # ---- §VII transfer, and k1 of each previous insertion
-    calib = []
-    for ins in inserts:
-        res, why = _calibrate(model, q, ins, st.calibration_min_depth)
-        calib.append(res)
-        if res is None:
-            failures["transfer"].append({"insertion": ins.id, "reason": f"calibration: {why}"})
-        tick()
-    transfer_rows = []
-    base = calib[0]
-    if base is not None:
-        for ins, (ref, _) in list(zip(inserts, refs))[1:]:
-            er = errors_of_path(base.tip_path(np.clip(ins.depth, 0.0, ds.needle.length)), ref, ins.depth, d_end)
-            transfer_rows.append({"id": ins.id, "max_error": er.max, "mean_error": er.mean, "end_error": er.end})
-    transfer = {"calibrated_on": inserts[0].id, "k0": base.k0 if base else math.nan, "k1": base.k1 if base else math.nan,
-                "rows": transfer_rows,
-                "summary": {k: _stats([r[k] for r in transfer_rows]) for k in ("max_error", "mean_error", "end_error")}}
-
-    # ---- Lehmann et al. Table I
-    vs_rows = []
-    vs_est = {m: [] for m in (1, 2, 3)}
-    for ins, (ref, _) in zip(inserts, refs):
-        for m in (1, 2, 3):
-            vs_est[m].append(_virtual_sensor(ds, ins, m, st.smoothing_window))
-        tick()
-    if all(e is not None for e in vs_est[1]):
-        for at in st.table1_depths:
-            if at > d_end + 1e-12:
-                continue
-            for m in (1, 2, 3):
-                # frames without a reference (dropouts of a measured reference) are left out
-                keep = [np.isfinite(r) & np.isfinite(e) for (r, _), e in zip(refs, vs_est[m])]
-                ent = table_one([e[k] for e, k in zip(vs_est[m], keep)], [r[k] for (r, _), k in zip(refs, keep)],
-                                [i.depth[k] for i, k in zip(inserts, keep)], at)
-                vs_rows.append({"model": m, "depth": at, "mae": ent.mae, "mean_abs_deflection": ent.mean_abs_deflection,
-                                "standard_error": ent.standard_error, "n": ent.n_trials})
-
-    # ---- side-by-side comparison on insertions 2..n
-    plane = ds.probe_plane_depth
-    methods = {
-        "a": "pattern search (k0, k1), one image at D",
-        "b": "k0 alone (root) from one image at D, k1 from the previous insertion",
-        "c": "least squares (k0, k1), fixed-probe frames z_p <= d <= D",
-        "d": "least squares (k0, k1), tip frames 10 mm <= d <= D",
-        "e": "virtual sensor, model 3 (force/torque only)",
-    }
-    errs = {k: [] for k in methods}
-    for t in range(1, len(inserts)):
-        ins, ref = inserts[t], refs[t][0]
-        depth = np.clip(ins.depth, 0.0, ds.needle.length)
-        res_a, why = _one_image(model, q, ins, D, st.observation_window)
-        errs["a"].append(errors_of_path(res_a.tip_path(depth), ref, ins.depth, d_end, D) if res_a else None)
-        if res_a is None:
-            failures["comparison"].append({"insertion": ins.id, "method": "a", "reason": why})
-        prev = calib[t - 1]
-        res_b, why = (_one_image(model, q, ins, D, st.observation_window, k1=prev.k1) if prev else (None, "no earlier calibration"))
-        errs["b"].append(errors_of_path(res_b.tip_path(depth), ref, ins.depth, d_end, D) if res_b else None)
-        if res_b is None:
-            failures["comparison"].append({"insertion": ins.id, "method": "b", "reason": why})
-        start = (res_a.k0, res_a.k1) if res_a else (prev.k0, prev.k1) if prev else (1.0, 1.5)
-        fit_c, why = _fixed_probe_fit(model, q, ins, plane, D, start)
-        if fit_c is not None:
-            errs["c"].append(errors_of_path(model.tip_deflection(depth, q, *fit_c), ref, ins.depth, d_end, D))
-        else:
-            errs["c"].append(None)
-            failures["comparison"].append({"insertion": ins.id, "method": "c", "reason": why})
-        res_d, why = _calibrate(model, q, ins, st.calibration_min_depth, D)
-        errs["d"].append(errors_of_path(res_d.tip_path(depth), ref, ins.depth, d_end, D) if res_d else None)
-        if res_d is None:
-            failures["comparison"].append({"insertion": ins.id, "method": "d", "reason": why})
-        vs = vs_est[3][t]
-        errs["e"].append(errors_of_path(vs, ref, ins.depth, d_end, D) if vs is not None else None)
-        if vs is None:
-            failures["comparison"].append({"insertion": ins.id, "method": "e", "reason": "no force/moment columns"})
-        tick()
-    comparison = []
-    for key, label in methods.items():
-        got = [e for e in errs[key] if e is not None]
-        row = {"method": key, "label": label, "n": len(got)}
-        for col in ("past_mean", "future_mean", "end", "max"):
-            s = _stats([getattr(e, col) for e in got])
-            row[col], row[col + "_std"] = s["mean"], s["std"]
-        comparison.append(row)
-    for col in ("past_mean", "future_mean", "end", "max"):
-        vals = [r[col] if r["n"] else math.inf for r in comparison]
-        best = int(np.nanargmin(vals)) if any(np.isfinite(vals)) else None
-        for i, r in enumerate(comparison):
-            r[col + "_best"] = i == best
-    return Evaluation(ds.name, st, q, q_source, q_std, ref_kind, fig11, fig12, table2, transfer, vs_rows, comparison,
-                      {k: v for k, v in failures.items() if v}, measurement_errors(ds))
+    refs = tuple(reference_of(ins, st.reference) for ins in ds.insertions)
+    fits = _one_image_fits(model, q, ds, depths, st.observation_window, tick)
+    cx = _Context(ds, st, model, q, refs, fits)
+    f11, fail11 = fig11(cx)
+    f12, fail12 = fig12(cx)
+    calib, fail_tr = calibrations(cx, tick)
+    vs_est = virtual_sensor_estimates(cx, tick)
+    comp, fail_cmp = comparison(cx, calib, vs_est, tick)
+    return Evaluation(ds.name, st, q, q_source, q_std, refs[0][1], f11, f12, table2(cx), transfer(cx, calib),
+                      virtual_sensor_table(cx, vs_est), comp, tuple(fail11 + fail12 + fail_tr + fail_cmp),
+                      measurement_errors(ds))

@@ -18,12 +18,16 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
+    "PathErrors",
     "TableOneEntry",
     "TrialStatistics",
     "error_at_depth",
+    "errors_of_path",
     "mae",
     "max_error",
     "mean_and_standard_error",
+    "min_depth_below",
+    "summarize",
     "table_one",
     "value_at_depth",
 ]
@@ -120,6 +124,19 @@ class TrialStatistics:
     n: int
 
 
+def summarize(values) -> TrialStatistics:
+    """Mean, σ (ddof = 1), σ/√n and n over the finite values; NaN statistics and n = 0 when there are none.
+
+    Unlike :func:`mean_and_standard_error` it never raises: a failed trial
+    (NaN) is left out and counted by ``n``.
+    """
+    x = np.asarray(values, dtype=float).ravel()
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return TrialStatistics(math.nan, math.nan, math.nan, 0)
+    return mean_and_standard_error(x)
+
+
 def mean_and_standard_error(values) -> TrialStatistics:
     """Mean, σ (ddof = 1) and standard error σ/√n over trials (Lehmann et al. Table I)."""
     x = np.asarray(values, dtype=float).ravel()
@@ -193,3 +210,65 @@ def table_one(estimates: Sequence, truths: Sequence, depths: Sequence, at: float
         at_depth.append(value_at_depth(t, d, at))
     stats = mean_and_standard_error(at_depth)
     return TableOneEntry(float(at), float(np.mean(maes)), abs(stats.mean), stats.standard_error, stats.n)
+
+
+# ---------------------------------------------------------------------- one predicted path (Rossa et al. §VI)
+@dataclass(frozen=True)
+class PathErrors:
+    """Errors of one predicted path against the reference (unit of the inputs).
+
+    Attributes
+    ----------
+    max, mean, end : float
+        ε_max = max_d |e(d)|, ε_mean = mean_d |e(d)|, ε_end = |e(d_end)| (Rossa et al. §VI).
+    past_mean, future_mean : float
+        Mean |e| over 0 < d <= D and D < d <= d_end (NaN if empty or no split).
+    """
+
+    max: float
+    mean: float
+    end: float
+    past_mean: float = math.nan
+    future_mean: float = math.nan
+
+
+def errors_of_path(predicted, reference, depth, final_depth: float, split: float | None = None) -> PathErrors:
+    """ε_max, ε_mean, ε_end (and past/future means about ``split``) over frames 0 < d <= final_depth.
+
+    Frames where either array is NaN are left out; ε_end is taken at the
+    deepest frame <= final_depth with a reference. No frame at all: NaN errors.
+    """
+    p = np.asarray(predicted, dtype=float)
+    r = np.asarray(reference, dtype=float)
+    d = np.asarray(depth, dtype=float)
+    if not (p.shape == r.shape == d.shape):
+        raise ValueError(f"predicted, reference and depth must have one shape (got {p.shape}, {r.shape}, {d.shape})")
+    sel = (d > 0) & (d <= final_depth + 1e-12) & np.isfinite(p) & np.isfinite(r)
+    if not sel.any():
+        nan = math.nan
+        return PathErrors(nan, nan, nan, nan, nan)
+    e = np.abs(p[sel] - r[sel])
+    ds = d[sel]
+    past = fut = math.nan
+    if split is not None:
+        past = float(e[ds <= split].mean()) if np.any(ds <= split) else math.nan
+        fut = float(e[ds > split].mean()) if np.any(ds > split) else math.nan
+    return PathErrors(float(e.max()), float(e.mean()), float(e[np.argmax(ds)]), past, fut)
+
+
+def min_depth_below(depths, values, threshold: float) -> float:
+    """Smallest sampled depth from which on every value is below ``threshold`` (NaN if none).
+
+    NaN values count as not below (Rossa et al. Fig. 12: the depth from which on the error stays small).
+    """
+    d = np.asarray(depths, dtype=float)
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
+        return math.nan
+    ok = np.isfinite(v) & (v < threshold)
+    if not ok[-1]:
+        return math.nan
+    j = len(ok) - 1
+    while j > 0 and ok[j - 1]:
+        j -= 1
+    return float(d[j])

@@ -19,6 +19,8 @@ import csv
 import html
 import json
 import math
+import re
+from dataclasses import asdict
 from pathlib import Path
 
 import matplotlib
@@ -27,9 +29,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .evaluation import Evaluation  # noqa: E402
+from markdown_it import MarkdownIt  # noqa: E402
 
-__all__ = ["write_report", "plot_chain", "REPORT_FILES"]
+from .evaluation import Evaluation  # noqa: E402
+from .evaluation_results import COMPARISON_COLUMNS  # noqa: E402
+
+__all__ = ["REPORT_FILES", "md_cell", "md_code", "md_table", "plot_chain", "write_report"]
 
 REPORT_FILES = (
     "report.md", "report.html", "settings.json", "fig11.png", "fig11.svg", "fig12.png", "fig12.svg",
@@ -66,28 +71,28 @@ def _save(fig, out: Path, stem: str) -> None:
 
 def _fig11(ev: Evaluation, out: Path) -> None:
     f = ev.fig11
-    rows = [r for r in f["insertions"] if math.isfinite(r["k0"])]
+    rows = [r for r in f.insertions if math.isfinite(r.k0)]
     fig, axes = plt.subplots(4, 1, figsize=(6.4, 10.0), sharex=False)
     ax = axes[0]
     if rows:
         r = rows[0]
-        d = r["depth"] * 1e3
-        ax.plot(d, r["measured"] * 1e3, ".", ms=2, color="0.6", label="measured")
-        ax.plot(d, r["reference"] * 1e3, color="k", lw=1, label=f"reference ({ev.reference})")
-        ax.plot(d, r["predicted"] * 1e3, color="tab:blue", label=f"predicted, k0 = {r['k0']:.4g}, k1 = {r['k1']:.3g}")
-        ax.plot([r["observation"][0] * 1e3], [r["observation"][1] * 1e3], "o", color="tab:red", label="sampled data point")
-        ax.set_title(f"{ev.dataset_name}: insertion {r['id']}, sampled depth {f['sampled_depth'] * 1e3:g} mm", fontsize=9)
-        axes[1].plot(f["joint_arc_from_tip"][::-1] * 1e3, r["stiffness"][::-1], color="tab:green")
+        d = r.depth * 1e3
+        ax.plot(d, r.measured * 1e3, ".", ms=2, color="0.6", label="measured")
+        ax.plot(d, r.reference * 1e3, color="k", lw=1, label=f"reference ({ev.reference})")
+        ax.plot(d, r.predicted * 1e3, color="tab:blue", label=f"predicted, k0 = {r.k0:.4g}, k1 = {r.k1:.3g}")
+        ax.plot([r.observation[0] * 1e3], [r.observation[1] * 1e3], "o", color="tab:red", label="sampled data point")
+        ax.set_title(f"{ev.dataset_name}: insertion {r.id}, sampled depth {f.sampled_depth * 1e3:g} mm", fontsize=9)
+        axes[1].plot(f.joint_arc_from_tip[::-1] * 1e3, r.stiffness[::-1], color="tab:green")
         axes[1].set_xlabel("joint distance from the tip (mm)")
         axes[1].set_ylabel("K + T (N·m/rad)")
-        axes[2].plot(d, (r["predicted"] - r["reference"]) * 1e3, color="tab:purple")
+        axes[2].plot(d, (r.predicted - r.reference) * 1e3, color="tab:purple")
     ax.set_ylabel("tip deflection (mm)")
     ax.legend(fontsize=7)
     axes[2].set_ylabel("error (mm)")
     axes[2].axhline(0, color="0.7", lw=0.8)
-    d = f["depth"] * 1e3
-    axes[3].plot(d, f["mean_error"] * 1e3, color="tab:orange", label="mean over insertions")
-    axes[3].fill_between(d, (f["mean_error"] - f["std_error"]) * 1e3, (f["mean_error"] + f["std_error"]) * 1e3,
+    d = f.depth * 1e3
+    axes[3].plot(d, f.mean_error * 1e3, color="tab:orange", label="mean over insertions")
+    axes[3].fill_between(d, (f.mean_error - f.std_error) * 1e3, (f.mean_error + f.std_error) * 1e3,
                          color="tab:orange", alpha=0.25, label="± standard deviation")
     axes[3].axhline(0, color="0.7", lw=0.8)
     axes[3].set_ylabel("error (mm)")
@@ -98,13 +103,13 @@ def _fig11(ev: Evaluation, out: Path) -> None:
 
 
 def _fig12(ev: Evaluation, out: Path) -> None:
-    rows = ev.fig12["rows"]
-    D = np.array([r["sampled_depth"] for r in rows]) * 1e3
+    rows = ev.fig12.rows
+    D = np.array([r.sampled_depth for r in rows]) * 1e3
     fig, axes = plt.subplots(3, 1, figsize=(6.4, 8.0), sharex=True)
     for ax, key, label in zip(axes, ("max_error", "mean_error", "end_error"),
                               ("ε_v: average max error", "ε_d: average mean error", "error at the final depth")):
-        m = np.array([r[key] for r in rows]) * 1e3
-        s = np.array([r[key + "_std"] for r in rows]) * 1e3
+        m = np.array([getattr(r, key).mean for r in rows]) * 1e3
+        s = np.array([getattr(r, key).std for r in rows]) * 1e3
         ax.errorbar(D, m, yerr=s, fmt="o-", ms=3, capsize=2)
         for thr in ev.settings.thresholds:
             ax.axhline(thr * 1e3, color="0.6", lw=0.8, ls="--")
@@ -115,17 +120,19 @@ def _fig12(ev: Evaluation, out: Path) -> None:
     _save(fig, out, "fig12")
 
 
+_COMPARISON_LABELS = {"past_mean": "mean |e|, d <= D", "future_mean": "mean |e|, d > D", "end": "|e| at final depth",
+                      "max": "max |e|"}
+
+
 def _fig_comparison(ev: Evaluation, out: Path) -> None:
     rows = ev.comparison
     fig, ax = plt.subplots(figsize=(7.0, 3.6))
-    cols = ("past_mean", "future_mean", "end", "max")
     w = 0.18
     x = np.arange(len(rows))
-    for i, c in enumerate(cols):
-        ax.bar(x + (i - 1.5) * w, [_mm(r[c]) for r in rows], w, yerr=[_mm(r[c + "_std"]) if r["n"] > 1 else 0 for r in rows],
-               label={"past_mean": "mean |e|, d <= D", "future_mean": "mean |e|, d > D", "end": "|e| at final depth",
-                      "max": "max |e|"}[c], capsize=2)
-    ax.set_xticks(x, [f"({r['method']})" for r in rows])
+    for i, c in enumerate(COMPARISON_COLUMNS):
+        ax.bar(x + (i - 1.5) * w, [_mm(getattr(r, c).mean) for r in rows], w,
+               yerr=[_mm(getattr(r, c).std) if r.n > 1 else 0 for r in rows], label=_COMPARISON_LABELS[c], capsize=2)
+    ax.set_xticks(x, [f"({r.method})" for r in rows])
     ax.set_ylabel("error (mm)")
     ax.set_title(f"{ev.dataset_name}: estimators side by side, D = {ev.settings.sampled_depth * 1e3:g} mm", fontsize=9)
     ax.legend(fontsize=7)
@@ -133,10 +140,169 @@ def _fig_comparison(ev: Evaluation, out: Path) -> None:
     _save(fig, out, "comparison")
 
 
-def _md_table(header, rows) -> str:
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+# ---------------------------------------------------------------------- Markdown and HTML
+def md_cell(value) -> str:
+    """One Markdown table cell: ``|`` escaped (GFM tables split cells there), no line breaks."""
+    return str(value).replace("|", "\\|").replace("\n", " ")
+
+
+def md_code(text: str) -> str:
+    """Inline code that survives any backticks in ``text``."""
+    fence = "`" * (max((len(r) for r in re.findall("`+", text)), default=0) + 1)
+    pad = " " if text.startswith("`") or text.endswith("`") else ""
+    return f"{fence}{pad}{text}{pad}{fence}"
+
+
+def md_table(header, rows) -> str:
+    """A GFM table; every cell escaped with :func:`md_cell` (cells may hold Markdown made by the caller)."""
+    n = len(header)
+    for r in rows:
+        if len(r) != n:
+            raise ValueError(f"every table row must have {n} cells, the header's (got {len(r)})")
+    out = ["| " + " | ".join(md_cell(h) for h in header) + " |", "|" + "---|" * n]
+    out += ["| " + " | ".join(md_cell(c) for c in r) + " |" for r in rows]
     return "\n".join(out)
+
+
+def _html(md: str, title: str) -> str:
+    """The Markdown report as one HTML page (markdown-it-py, CommonMark with GFM tables; raw HTML off)."""
+    body = MarkdownIt("commonmark", {"html": False}).enable("table").render(md)
+    return ("<!doctype html>\n<html><head><meta charset='utf-8'>"
+            f"<title>{html.escape(title)}</title>\n"
+            "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em}"
+            "table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;padding:2px 6px;font-size:90%}"
+            "img{max-width:100%}pre{white-space:pre-wrap;overflow-wrap:anywhere;background:#f6f6f6;padding:0.5em}"
+            "code{overflow-wrap:anywhere}</style></head>\n<body>\n" + body + "</body></html>\n")
+
+
+def _settings(ev: Evaluation, command: str, dataset_path: str) -> dict:
+    from .. import __version__
+
+    fails = [{k: v for k, v in asdict(f).items() if v is not None} for f in ev.failures]
+    return {"command": command, "dataset": dataset_path, "dataset_name": ev.dataset_name,
+            "evaluation_settings": ev.settings_dict(), "tip_load_n": ev.tip_load, "tip_load_source": ev.tip_load_source,
+            "tip_load_std_n": ev.tip_load_std if math.isfinite(ev.tip_load_std) else None, "reference": ev.reference,
+            "failures": fails, "needlebend_version": __version__}
+
+
+def _stat_mm(s) -> list:
+    return [_mm(s.mean), _mm(s.std)]
+
+
+def _table2_rows(ev: Evaluation) -> list:
+    t2 = ev.table2
+    return [["k0 (N·m^(1-k1)/rad)", t2.k0.mean, t2.k0.std, t2.k0.n],
+            ["k1", t2.k1.mean, t2.k1.std, t2.k1.n],
+            ["max error (mm)", *_stat_mm(t2.max_error), t2.max_error.n],
+            ["mean error (mm)", *_stat_mm(t2.mean_error), t2.mean_error.n],
+            ["error at final depth (mm)", *_stat_mm(t2.end_error), t2.end_error.n]]
+
+
+def _measurement_rows(ev: Evaluation) -> list:
+    return [[r.column, r.source, r.expected, r.measured, _mm(r.median), _mm(r.p95), _mm(r.max), _mm(r.bias), _mm(r.rms)]
+            for r in ev.measurement]
+
+
+def _write_csvs(ev: Evaluation, out: Path) -> None:
+    f11 = ev.fig11.insertions
+    _write_csv(out / "fig11_insertions.csv", ["insertion", "k0", "k1", "max_error_mm", "mean_error_mm", "end_error_mm"],
+               [[r.id, r.k0, r.k1, _mm(r.errors.max), _mm(r.errors.mean), _mm(r.errors.end)] for r in f11])
+    _write_csv(out / "fig11_mean_error.csv", ["depth_mm", "mean_error_mm", "std_error_mm"],
+               [[_mm(d), _mm(m), _mm(s)] for d, m, s in zip(ev.fig11.depth, ev.fig11.mean_error, ev.fig11.std_error)])
+    _write_csv(out / "fig12.csv", ["sampled_depth_mm", "max_error_mm", "max_error_std_mm", "mean_error_mm", "mean_error_std_mm",
+                                   "end_error_mm", "end_error_std_mm", "insertions"],
+               [[_mm(r.sampled_depth), *_stat_mm(r.max_error), *_stat_mm(r.mean_error), *_stat_mm(r.end_error), r.n]
+                for r in ev.fig12.rows])
+    _write_csv(out / "table2.csv", ["quantity", "average", "deviation", "n"], _table2_rows(ev))
+    _write_csv(out / "transfer.csv", ["insertion", "max_error_mm", "mean_error_mm", "end_error_mm"],
+               [[r.id, _mm(r.errors.max), _mm(r.errors.mean), _mm(r.errors.end)] for r in ev.transfer.rows])
+    _write_csv(out / "table1_virtual_sensor.csv", ["model", "depth_mm", "mae_mm", "mean_abs_deflection_mm", "standard_error_mm", "trials"],
+               [[r.model, _mm(r.depth), _mm(r.mae), _mm(r.mean_abs_deflection), _mm(r.standard_error), r.n]
+                for r in ev.virtual_sensor])
+    _write_csv(out / "comparison.csv", ["method", "label", "insertions", "past_mean_error_mm", "past_std_mm", "future_mean_error_mm",
+                                        "future_std_mm", "end_error_mm", "end_std_mm", "max_error_mm", "max_std_mm"],
+               [[r.method, r.label, r.n, *(v for c in COMPARISON_COLUMNS for v in _stat_mm(getattr(r, c)))]
+                for r in ev.comparison])
+    _write_csv(out / "measurement.csv", ["column", "measured_from", "frames_expected", "frames_measured", "median_abs_error_mm",
+                                         "p95_abs_error_mm", "max_abs_error_mm", "bias_mm", "rms_error_mm"], _measurement_rows(ev))
+
+
+def _md_head(ev: Evaluation, command: str) -> list:
+    st = ev.settings
+    md = [f"# Evaluation report: {ev.dataset_name}", ""]
+    md += [f"Tip load Q = {ev.tip_load:.4g} N ({ev.tip_load_source}"
+           + (f", trial σ = {ev.tip_load_std:.3g} N" if math.isfinite(ev.tip_load_std) else "") + ")."
+           f" Errors are against the **{ev.reference}** tip deflection. Lumped model: n = {st.n_links}, scheme {st.scheme!r}.",
+           ""]
+    if command:
+        md += [f"Repeat with: {md_code(command)}", ""]
+    if ev.measurement:
+        md += ["## Measured deflections against the truth", "",
+               "Over all insertions; *measured from* is the image column the values were tracked or segmented in "
+               "(–: not from images in this dataset).", "",
+               md_table(["column", "measured from", "frames", "measured", "median |e| (mm)", "p95 |e| (mm)", "max |e| (mm)",
+                         "bias (mm)", "RMS (mm)"],
+                        [[md_code(r[0]), md_code(r[1]) if r[1] else "–", r[2], r[3]] + [_fmt(v) for v in r[4:]]
+                         for r in _measurement_rows(ev)]), ""]
+    return md
+
+
+def _md_tip_paths(ev: Evaluation) -> list:
+    f11, f12, t2, tr = ev.fig11, ev.fig12, ev.table2, ev.transfer
+    md = ["## Fig. 11 — one image at the sampled depth", "",
+          f"Sampled depth D = {f11.sampled_depth * 1e3:g} mm; (k0, k1) by the paper's pattern search.", "",
+          "![fig11](fig11.png)", "",
+          md_table(["insertion", "k0", "k1", "max error (mm)", "mean error (mm)", "error at final depth (mm)"],
+                   [[r.id, _fmt(r.k0, 4), _fmt(r.k1, 4), _fmt(_mm(r.errors.max)), _fmt(_mm(r.errors.mean)),
+                     _fmt(_mm(r.errors.end))] for r in f11.insertions]), ""]
+    md += ["## Fig. 12 — error versus the depth of the sampled data point", "", "![fig12](fig12.png)", "",
+           md_table(["D (mm)", "ε_v (mm)", "σ", "ε_d (mm)", "σ", "error at final depth (mm)", "σ", "n"],
+                    [[_fmt(_mm(r.sampled_depth), 0), *(_fmt(v) for v in (*_stat_mm(r.max_error), *_stat_mm(r.mean_error),
+                                                                         *_stat_mm(r.end_error))), r.n] for r in f12.rows]),
+           "", "Smallest sampled depth from which on the error stays below the threshold:", "",
+           md_table(["criterion", "depth (mm)", "fraction of final depth"],
+                    [[t.label, _fmt(_mm(t.depth), 0),
+                      _fmt(100 * t.fraction_of_final, 0) + " %" if math.isfinite(t.fraction_of_final) else "–"]
+                     for t in f12.thresholds]), ""]
+    md += [f"## Table II — identified parameters and errors (sampled depths >= {t2.min_sampled_depth * 1e3:g} mm)", "",
+           md_table(["quantity", "average", "deviation", "n"], [[a, _fmt(b, 4), _fmt(c, 4), d] for a, b, c, d in _table2_rows(ev)]),
+           "", "k0 is in N·m^(1−k1)/rad for the lumped model's n and scheme (its value is tied to n; see docs/method.md §6).", ""]
+    md += [f"## §VII — calibrate on insertion {tr.calibrated_on}, predict the next ones", "",
+           f"Least squares on every measured frame of insertion {tr.calibrated_on}: k0 = {_fmt(tr.k0, 4)}, k1 = {_fmt(tr.k1, 4)}.", "",
+           md_table(["insertion", "max error (mm)", "mean error (mm)", "error at final depth (mm)"],
+                    [[r.id, _fmt(_mm(r.errors.max)), _fmt(_mm(r.errors.mean)), _fmt(_mm(r.errors.end))] for r in tr.rows]), ""]
+    return md
+
+
+def _md_others(ev: Evaluation) -> list:
+    md = ["## Lehmann et al. Table I — virtual sensor", ""]
+    if ev.virtual_sensor:
+        md += [md_table(["model", "depth (mm)", "MAE (mm)", "|δ̄| (mm)", "σ/√n (mm)", "n"],
+                        [[r.model, _fmt(_mm(r.depth), 0), _fmt(_mm(r.mae)), _fmt(_mm(r.mean_abs_deflection)),
+                          _fmt(_mm(r.standard_error)), r.n] for r in ev.virtual_sensor]), ""]
+    else:
+        md += ["The dataset has no force/moment columns.", ""]
+    md += [f"## Side by side (insertions 2…n, D = {ev.settings.sampled_depth * 1e3:g} mm)", "",
+           "**Bold**: the best in the column.", "", "![comparison](comparison.png)", ""]
+
+    def cell(r, c):
+        s = getattr(r, c)
+        text = f"{_fmt(_mm(s.mean))} ± {_fmt(_mm(s.std))}" if r.n else "–"
+        return f"**{text}**" if c in r.best else text
+
+    md += [md_table(["", "method", "n", "mean error d <= D (mm)", "mean error d > D (mm)", "error at final depth (mm)",
+                     "max error (mm)"],
+                    [[f"({r.method})", r.label, r.n, *(cell(r, c) for c in COMPARISON_COLUMNS)] for r in ev.comparison]), ""]
+    if ev.failures:
+        md += ["## Failed identifications", ""]
+        for proto in dict.fromkeys(f.protocol for f in ev.failures):
+            got = ev.failures_of(proto)
+            first = got[0]
+            where = f" at D = {first.sampled_depth * 1e3:g} mm" if first.sampled_depth is not None else ""
+            how = f", method ({first.method})" if first.method else ""
+            md += [f"- {proto}: {len(got)} — e.g. insertion {first.insertion}{where}{how}: {first.reason}"]
+        md += [""]
+    return md
 
 
 def write_report(ev: Evaluation, out, *, force: bool = False, command: str = "", dataset_path: str = "") -> Path:
@@ -164,173 +330,23 @@ def write_report(ev: Evaluation, out, *, force: bool = False, command: str = "",
     if out.is_dir() and any(out.iterdir()) and not force:
         raise FileExistsError(f"{out} exists and is not empty; pass --force to replace the report in it")
     out.mkdir(parents=True, exist_ok=True)
-    st = ev.settings
-    settings = {"command": command, "dataset": dataset_path, "dataset_name": ev.dataset_name,
-                "evaluation_settings": ev.settings_dict(), "tip_load_n": ev.tip_load, "tip_load_source": ev.tip_load_source,
-                "tip_load_std_n": ev.tip_load_std if math.isfinite(ev.tip_load_std) else None, "reference": ev.reference,
-                "failures": ev.failures}
-    from .. import __version__
-
-    settings["needlebend_version"] = __version__
-    (out / "settings.json").write_text(json.dumps(settings, indent=2, default=float) + "\n", encoding="utf-8")
+    settings = _settings(ev, command, dataset_path)
+    settings_text = json.dumps(settings, indent=2, default=float)
+    (out / "settings.json").write_text(settings_text + "\n", encoding="utf-8")
     _fig11(ev, out)
     _fig12(ev, out)
     _fig_comparison(ev, out)
-
-    f11 = ev.fig11["insertions"]
-    _write_csv(out / "fig11_insertions.csv", ["insertion", "k0", "k1", "max_error_mm", "mean_error_mm", "end_error_mm"],
-               [[r["id"], r["k0"], r["k1"], _mm(r["errors"].max), _mm(r["errors"].mean), _mm(r["errors"].end)] for r in f11])
-    _write_csv(out / "fig11_mean_error.csv", ["depth_mm", "mean_error_mm", "std_error_mm"],
-               [[_mm(d), _mm(m), _mm(s)] for d, m, s in zip(ev.fig11["depth"], ev.fig11["mean_error"], ev.fig11["std_error"])])
-    rows12 = ev.fig12["rows"]
-    _write_csv(out / "fig12.csv", ["sampled_depth_mm", "max_error_mm", "max_error_std_mm", "mean_error_mm", "mean_error_std_mm",
-                                   "end_error_mm", "end_error_std_mm", "insertions"],
-               [[_mm(r["sampled_depth"]), _mm(r["max_error"]), _mm(r["max_error_std"]), _mm(r["mean_error"]),
-                 _mm(r["mean_error_std"]), _mm(r["end_error"]), _mm(r["end_error_std"]), r["n"]] for r in rows12])
-    t2 = ev.table2
-    t2rows = [["k0 (N·m^(1-k1)/rad)", t2["k0"]["mean"], t2["k0"]["std"], t2["k0"]["n"]],
-              ["k1", t2["k1"]["mean"], t2["k1"]["std"], t2["k1"]["n"]],
-              ["max error (mm)", _mm(t2["max"]["mean"]), _mm(t2["max"]["std"]), t2["max"]["n"]],
-              ["mean error (mm)", _mm(t2["mean"]["mean"]), _mm(t2["mean"]["std"]), t2["mean"]["n"]],
-              ["error at final depth (mm)", _mm(t2["end"]["mean"]), _mm(t2["end"]["std"]), t2["end"]["n"]]]
-    _write_csv(out / "table2.csv", ["quantity", "average", "deviation", "n"], t2rows)
-    tr = ev.transfer
-    _write_csv(out / "transfer.csv", ["insertion", "max_error_mm", "mean_error_mm", "end_error_mm"],
-               [[r["id"], _mm(r["max_error"]), _mm(r["mean_error"]), _mm(r["end_error"])] for r in tr["rows"]])
-    _write_csv(out / "table1_virtual_sensor.csv", ["model", "depth_mm", "mae_mm", "mean_abs_deflection_mm", "standard_error_mm", "trials"],
-               [[r["model"], _mm(r["depth"]), _mm(r["mae"]), _mm(r["mean_abs_deflection"]), _mm(r["standard_error"]), r["n"]]
-                for r in ev.virtual_sensor])
-    _write_csv(out / "comparison.csv", ["method", "label", "insertions", "past_mean_error_mm", "past_std_mm", "future_mean_error_mm",
-                                        "future_std_mm", "end_error_mm", "end_std_mm", "max_error_mm", "max_std_mm"],
-               [[r["method"], r["label"], r["n"], _mm(r["past_mean"]), _mm(r["past_mean_std"]), _mm(r["future_mean"]),
-                 _mm(r["future_mean_std"]), _mm(r["end"]), _mm(r["end_std"]), _mm(r["max"]), _mm(r["max_std"])]
-                for r in ev.comparison])
-
-    meas_header = ["column", "measured_from", "frames_expected", "frames_measured", "median_abs_error_mm", "p95_abs_error_mm",
-                   "max_abs_error_mm", "bias_mm", "rms_error_mm"]
-    meas_rows = [[r["column"], r["source"], r["expected"], r["measured"], _mm(r["median"]), _mm(r["p95"]), _mm(r["max"]),
-                  _mm(r["bias"]), _mm(r["rms"])] for r in ev.measurement]
-    _write_csv(out / "measurement.csv", meas_header, meas_rows)
-
-    # ---- Markdown
-    md = [f"# Evaluation report: {ev.dataset_name}", ""]
-    md += [f"Tip load Q = {ev.tip_load:.4g} N ({ev.tip_load_source}"
-           + (f", trial σ = {ev.tip_load_std:.3g} N" if math.isfinite(ev.tip_load_std) else "") + ")."
-           f" Errors are against the **{ev.reference}** tip deflection. Lumped model: n = {st.n_links}, scheme {st.scheme!r}.",
-           "", f"Repeat with: `{command}`" if command else "", ""]
-    if ev.measurement:
-        md += ["## Measured deflections against the truth", "",
-               "Over all insertions; *measured from* is the image column the values were tracked or segmented in "
-               "(empty: not from images in this dataset).", "",
-               _md_table(["column", "measured from", "frames", "measured", "median |e| (mm)", "p95 |e| (mm)", "max |e| (mm)",
-                          "bias (mm)", "RMS (mm)"],
-                         [[f"`{r[0]}`", f"`{r[1]}`" if r[1] else "–", r[2], r[3]] + [_fmt(v) for v in r[4:]] for r in meas_rows]), ""]
-    md += ["## Fig. 11 — one image at the sampled depth", "",
-           f"Sampled depth D = {ev.fig11['sampled_depth'] * 1e3:g} mm; (k0, k1) by the paper's pattern search.", "",
-           "![fig11](fig11.png)", "",
-           _md_table(["insertion", "k0", "k1", "max error (mm)", "mean error (mm)", "error at final depth (mm)"],
-                     [[r["id"], _fmt(r["k0"], 4), _fmt(r["k1"], 4), _fmt(_mm(r["errors"].max)), _fmt(_mm(r["errors"].mean)),
-                       _fmt(_mm(r["errors"].end))] for r in f11]), ""]
-    md += ["## Fig. 12 — error versus the depth of the sampled data point", "", "![fig12](fig12.png)", "",
-           _md_table(["D (mm)", "ε_v (mm)", "σ", "ε_d (mm)", "σ", "error at final depth (mm)", "σ", "n"],
-                     [[_fmt(_mm(r["sampled_depth"]), 0), _fmt(_mm(r["max_error"])), _fmt(_mm(r["max_error_std"])),
-                       _fmt(_mm(r["mean_error"])), _fmt(_mm(r["mean_error_std"])), _fmt(_mm(r["end_error"])),
-                       _fmt(_mm(r["end_error_std"])), r["n"]] for r in rows12]), "",
-           "Smallest sampled depth from which on the error stays below the threshold:", "",
-           _md_table(["criterion", "depth (mm)", "fraction of final depth"],
-                     [[k, _fmt(_mm(v["depth"]), 0), _fmt(100 * v["fraction_of_final"], 0) + " %" if math.isfinite(v["fraction_of_final"]) else "–"]
-                      for k, v in ev.fig12["minimum_depth"].items()]), ""]
-    md += [f"## Table II — identified parameters and errors (sampled depths >= {t2['min_sampled_depth'] * 1e3:g} mm)", "",
-           _md_table(["quantity", "average", "deviation", "n"], [[a, _fmt(b, 4), _fmt(c, 4), d] for a, b, c, d in t2rows]), "",
-           "k0 is in N·m^(1−k1)/rad for the lumped model's n and scheme (its value is tied to n; see docs/method.md §6).", ""]
-    md += [f"## §VII — calibrate on insertion {tr['calibrated_on']}, predict the next ones", "",
-           f"Least squares on every measured frame of insertion {tr['calibrated_on']}: k0 = {_fmt(tr['k0'], 4)}, k1 = {_fmt(tr['k1'], 4)}.", "",
-           _md_table(["insertion", "max error (mm)", "mean error (mm)", "error at final depth (mm)"],
-                     [[r["id"], _fmt(_mm(r["max_error"])), _fmt(_mm(r["mean_error"])), _fmt(_mm(r["end_error"]))] for r in tr["rows"]]), ""]
-    md += ["## Lehmann et al. Table I — virtual sensor", ""]
-    if ev.virtual_sensor:
-        md += [_md_table(["model", "depth (mm)", "MAE (mm)", "|δ̄| (mm)", "σ/√n (mm)", "n"],
-                         [[r["model"], _fmt(_mm(r["depth"]), 0), _fmt(_mm(r["mae"])), _fmt(_mm(r["mean_abs_deflection"])),
-                           _fmt(_mm(r["standard_error"])), r["n"]] for r in ev.virtual_sensor]), ""]
-    else:
-        md += ["The dataset has no force/moment columns.", ""]
-    md += [f"## Side by side (insertions 2…n, D = {st.sampled_depth * 1e3:g} mm); **bold** = best in the column", "",
-           "![comparison](comparison.png)", ""]
-
-    def cell(r, c):
-        s = f"{_fmt(_mm(r[c]))} ± {_fmt(_mm(r[c + '_std']))}" if r["n"] else "–"
-        return f"**{s}**" if r.get(c + "_best") else s
-
-    md += [_md_table(["", "method", "n", "mean error d <= D (mm)", "mean error d > D (mm)", "error at final depth (mm)", "max error (mm)"],
-                     [[f"({r['method']})", r["label"], r["n"], cell(r, "past_mean"), cell(r, "future_mean"), cell(r, "end"), cell(r, "max")]
-                      for r in ev.comparison]), ""]
-    if ev.failures:
-        md += ["## Failed identifications", ""]
-        for k, v in ev.failures.items():
-            md += [f"- {k}: {len(v)} — e.g. {v[0]}"]
-        md += [""]
-    md += ["## Settings", "", "```json", json.dumps(settings, indent=2, default=float), "```", ""]
+    _write_csvs(ev, out)
+    md = _md_head(ev, command) + _md_tip_paths(ev) + _md_others(ev)
+    md += ["## Settings", "", "```json", settings_text, "```", ""]
     text = "\n".join(md)
     (out / "report.md").write_text(text, encoding="utf-8")
     (out / "report.html").write_text(_html(text, ev.dataset_name), encoding="utf-8")
     return out
 
 
-def _html(md: str, title: str) -> str:
-    """A small Markdown → HTML rendering of what :func:`write_report` writes (tables, images, headings)."""
-    out = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
-           "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto}table{border-collapse:collapse}"
-           "td,th{border:1px solid #ccc;padding:2px 6px;font-size:90%}img{max-width:100%}</style></head><body>"]
-    lines = md.splitlines()
-    i = 0
-    in_code = False
-    while i < len(lines):
-        ln = lines[i]
-        if ln.startswith("```"):
-            out.append("</pre>" if in_code else "<pre>")
-            in_code = not in_code
-        elif in_code:
-            out.append(html.escape(ln))
-        elif ln.startswith("# "):
-            out.append(f"<h1>{html.escape(ln[2:])}</h1>")
-        elif ln.startswith("## "):
-            out.append(f"<h2>{html.escape(ln[3:])}</h2>")
-        elif ln.startswith("!["):
-            src = ln[ln.index("(") + 1:ln.rindex(")")]
-            out.append(f"<p><img src='{html.escape(src)}' alt='{html.escape(src)}'></p>")
-        elif ln.startswith("|"):
-            rows = []
-            while i < len(lines) and lines[i].startswith("|"):
-                rows.append(lines[i])
-                i += 1
-            out.append("<table>")
-            for j, r in enumerate(rows):
-                if j == 1:
-                    continue
-                cells = [c.strip() for c in r.strip("|").split("|")]
-                tag = "th" if j == 0 else "td"
-                out.append("<tr>" + "".join(f"<{tag}>{_inline(c)}</{tag}>" for c in cells) + "</tr>")
-            out.append("</table>")
-            continue
-        elif ln.startswith("- "):
-            out.append(f"<li>{_inline(ln[2:])}</li>")
-        elif ln.strip():
-            out.append(f"<p>{_inline(ln)}</p>")
-        i += 1
-    out.append("</body></html>")
-    return "\n".join(out)
-
-
-def _inline(text: str) -> str:
-    s = html.escape(text)
-    parts = s.split("**")
-    s = "".join(f"<b>{p}</b>" if k % 2 else p for k, p in enumerate(parts))
-    parts = s.split("`")
-    return "".join(f"<code>{p}</code>" if k % 2 else p for k, p in enumerate(parts))
-
-
 def plot_chain(result, path, title: str = "") -> Path:
-    """Figure of :func:`needlebend.experiments.evaluation.image_chain`: the frame at the sampled depth, the paths, the error.
+    """Figure of :func:`needlebend.experiments.chain.image_chain`: the frame at the sampled depth, the paths, the error.
 
     Parameters
     ----------

@@ -1,0 +1,269 @@
+"""What :func:`needlebend.experiments.evaluation.evaluate` returns: one frozen row type per protocol; SI units.
+
+The protocols and their statistics are described in
+:mod:`needlebend.experiments.evaluation`; trial statistics are
+:class:`needlebend.experiments.metrics.TrialStatistics` (mean, σ with ddof = 1,
+σ/√n, n over the insertions whose identification succeeded).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .metrics import PathErrors, TrialStatistics
+
+if TYPE_CHECKING:  # the settings live with the protocols
+    from .evaluation import EvaluationSettings
+
+__all__ = [
+    "COMPARISON_COLUMNS",
+    "COMPARISON_METHODS",
+    "ComparisonRow",
+    "Evaluation",
+    "Failure",
+    "Fig11",
+    "Fig11Insertion",
+    "Fig12",
+    "Fig12Row",
+    "Table2",
+    "ThresholdDepth",
+    "Transfer",
+    "TransferRow",
+    "VirtualSensorRow",
+]
+
+
+@dataclass(frozen=True)
+class Failure:
+    """A failed identification, counted, not hidden.
+
+    Attributes
+    ----------
+    protocol : str
+        "fig11", "fig12", "transfer" or "comparison".
+    insertion : str
+    reason : str
+    sampled_depth : float or None
+        m, where the protocol sweeps it.
+    method : str or None
+        The comparison's method key.
+    """
+
+    protocol: str
+    insertion: str
+    reason: str
+    sampled_depth: float | None = None
+    method: str | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Fig11Insertion:
+    """One insertion of Fig. 11: (k0, k1) from the one image at D and the whole predicted path (NaN if it failed).
+
+    Attributes
+    ----------
+    id : str
+    k0, k1 : float
+    depth, reference, predicted, measured : ndarray
+        Frame depths and deflections, m.
+    observation : (float, float) or None
+        (depth, deflection) used, m.
+    stiffness : ndarray or None
+        K + T_k of every joint, N·m/rad (Rossa et al. eq. 7).
+    errors : PathErrors
+    """
+
+    id: str
+    k0: float
+    k1: float
+    depth: np.ndarray
+    reference: np.ndarray
+    predicted: np.ndarray
+    measured: np.ndarray
+    observation: tuple | None
+    stiffness: np.ndarray | None
+    errors: PathErrors
+
+
+@dataclass(frozen=True, eq=False)
+class Fig11:
+    """Rossa et al. Fig. 11: one image at D per insertion; signed error mean ± σ over insertions on the first one's depths."""
+
+    sampled_depth: float
+    insertions: tuple
+    depth: np.ndarray
+    mean_error: np.ndarray
+    std_error: np.ndarray
+    joint_arc_from_tip: np.ndarray
+
+
+@dataclass(frozen=True)
+class Fig12Row:
+    """One sampled depth D of Fig. 12: ε_v, ε_d and the error at the final depth over the insertions, m."""
+
+    sampled_depth: float
+    max_error: TrialStatistics
+    mean_error: TrialStatistics
+    end_error: TrialStatistics
+
+    @property
+    def n(self) -> int:
+        """Insertions whose identification succeeded."""
+        return self.max_error.n
+
+
+@dataclass(frozen=True)
+class ThresholdDepth:
+    """The smallest D from which on ``criterion`` ("max_error" = ε_v or "mean_error" = ε_d) stays below ``threshold``."""
+
+    criterion: str
+    threshold: float
+    depth: float
+    fraction_of_final: float
+
+    @property
+    def label(self) -> str:
+        sym = {"max_error": "ε_v", "mean_error": "ε_d"}[self.criterion]
+        return f"{sym} < {self.threshold * 1e3:g} mm"
+
+
+@dataclass(frozen=True)
+class Fig12:
+    """Rossa et al. Fig. 12: error against the depth of the sampled data point."""
+
+    rows: tuple
+    thresholds: tuple
+    final_depth: float
+
+    def depth_below(self, criterion: str, threshold: float) -> float:
+        """:attr:`ThresholdDepth.depth` for that criterion and threshold (NaN if it was not computed)."""
+        for t in self.thresholds:
+            if t.criterion == criterion and abs(t.threshold - threshold) <= 1e-12:
+                return t.depth
+        return math.nan
+
+
+@dataclass(frozen=True)
+class Table2:
+    """Rossa et al. Table II over the sweep's D >= ``min_sampled_depth`` and all insertions; errors in m."""
+
+    k0: TrialStatistics
+    k1: TrialStatistics
+    max_error: TrialStatistics
+    mean_error: TrialStatistics
+    end_error: TrialStatistics
+    min_sampled_depth: float
+
+
+@dataclass(frozen=True)
+class TransferRow:
+    """One later insertion predicted from the first one's calibration (Rossa et al. §VII)."""
+
+    id: str
+    errors: PathErrors
+
+
+@dataclass(frozen=True)
+class Transfer:
+    """Rossa et al. §VII: calibrate on the first insertion, predict the later ones with no data of their own."""
+
+    calibrated_on: str
+    k0: float
+    k1: float
+    rows: tuple
+    max_error: TrialStatistics
+    mean_error: TrialStatistics
+    end_error: TrialStatistics
+
+
+@dataclass(frozen=True)
+class VirtualSensorRow:
+    """Lehmann et al. Table I: one load model at one depth (m) over the insertions."""
+
+    model: int
+    depth: float
+    mae: float
+    mean_abs_deflection: float
+    standard_error: float
+    n: int
+
+
+#: The estimators side by side (module docstring), by key.
+COMPARISON_METHODS = {
+    "a": "pattern search (k0, k1), one image at D",
+    "b": "k0 alone (root) from one image at D, k1 from the previous insertion",
+    "c": "least squares (k0, k1), fixed-probe frames z_p <= d <= D",
+    "d": "least squares (k0, k1), tip frames 10 mm <= d <= D",
+    "e": "virtual sensor, model 3 (force/torque only)",
+}
+
+#: Error columns of the comparison (:class:`PathErrors` fields).
+COMPARISON_COLUMNS = ("past_mean", "future_mean", "end", "max")
+
+
+@dataclass(frozen=True)
+class ComparisonRow:
+    """One estimator over insertions 2…n; ``best`` names the columns where it has the smallest mean."""
+
+    method: str
+    label: str
+    n: int
+    past_mean: TrialStatistics
+    future_mean: TrialStatistics
+    end: TrialStatistics
+    max: TrialStatistics
+    best: frozenset = frozenset()
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """Everything :func:`evaluate` computed; SI units.
+
+    Attributes
+    ----------
+    dataset_name : str
+    settings : EvaluationSettings
+    tip_load : float
+        Q used, N; ``tip_load_source`` says where it came from.
+    tip_load_source : str
+    tip_load_std : float
+        Trial σ of Q from the thin-sample recordings (NaN otherwise), N.
+    reference : str
+        'truth' or 'measured'.
+    fig11 : Fig11
+    fig12 : Fig12
+    table2 : Table2
+    transfer : Transfer
+    virtual_sensor : tuple of VirtualSensorRow
+    comparison : tuple of ComparisonRow
+    failures : tuple of Failure
+    measurement : tuple of MeasurementRow
+    """
+
+    dataset_name: str
+    settings: EvaluationSettings
+    tip_load: float
+    tip_load_source: str
+    tip_load_std: float
+    reference: str
+    fig11: Fig11
+    fig12: Fig12
+    table2: Table2
+    transfer: Transfer
+    virtual_sensor: tuple
+    comparison: tuple
+    failures: tuple = ()
+    measurement: tuple = field(default_factory=tuple)
+
+    def settings_dict(self) -> dict:
+        return asdict(self.settings)
+
+    def failures_of(self, protocol: str) -> tuple:
+        """The :class:`Failure` rows of one protocol."""
+        return tuple(f for f in self.failures if f.protocol == protocol)
+
+
