@@ -108,6 +108,11 @@ class Identification:
         reproduce the observation exactly.
     k1_given : bool
         True when k1 was given (only k0 was fitted).
+    details : needlebend.model.fit.FitDetails or None
+        For ``method="observations"`` (:func:`needlebend.model.fit.fit_observations`):
+        the observation set, the fitted tip load and axis tilt, the
+        identifiability verdict; ``observations`` then holds one (depth,
+        observed lateral) row per point.
     """
 
     model: LumpedModel
@@ -126,6 +131,7 @@ class Identification:
     family_k1: np.ndarray | None = None
     family_k0: np.ndarray | None = None
     k1_given: bool = False
+    details: object | None = None
 
     @property
     def residual_rms(self) -> float:
@@ -179,6 +185,8 @@ class Identification:
         low, high : ndarray
             m, at ``depths``.
         """
+        if self.details is not None:  # an observation-set fit: its own delta method (model.fit)
+            return self.details.tip_path_interval(self, depths, deflection_sd, coverage)
         if self.method.startswith("fixed-plane"):
             raise ValueError("tip_path_interval needs tip observations (this fit is from shaft offsets at a fixed plane)")
         sd = check_positive("deflection_sd", deflection_sd, "m")
