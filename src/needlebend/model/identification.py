@@ -6,10 +6,15 @@ find k0 (N·m^(1−k1)/rad) and k1 of eq. (11) and predict the tip path.
 Methods
 -------
 ``"root"`` (k1 given, one observation)
-    The deflection falls strictly as k0 grows, from the no-tissue deflection
-    v(k0 = 0) down to 0. So k0 follows from one observation by a bracketed
-    root solve (Brent) on log k0: exact to solver tolerance. Observations
-    outside (0, v(k0 = 0)) cannot be reached by any k0 >= 0 and are refused.
+    For moderate loads the deflection falls strictly as k0 grows, from the
+    no-tissue deflection v(k0 = 0) down to 0, so k0 follows from one
+    observation by a bracketed root solve (Brent) on log k0: exact to solver
+    tolerance. At large loads v(k0) is not monotone: then every root is
+    bracketed by a scan in log k0 (:mod:`needlebend.model.k0_roots`), the
+    largest k0 (the branch that continues the small-load solution) is
+    reported and all of them are kept in ``k0_solutions`` with
+    ``ambiguous=True``. Observations outside (0, :func:`reachable_deflection`)
+    cannot be reached by any k0 >= 0 and are refused.
 ``"pattern-search"`` (the paper's Algorithm 1)
     A generalized pattern search (GPS, positive basis 2N: poll ±each
     coordinate, opportunistic; expand the mesh ×2 on success, contract ×0.5 on
@@ -54,7 +59,9 @@ import numpy as np
 from scipy import optimize, stats
 
 from .._checks import check_finite, check_in_range, check_positive
+from .k0_roots import is_monotone, k0_roots, max_deflection
 from .lumped import K1_RANGE, LumpedModel, Shape
+from .pattern_search import PatternSearchResult, pattern_search
 
 __all__ = [
     "Identification",
@@ -71,6 +78,8 @@ METHODS = ("auto", "root", "pattern-search", "least-squares")
 DEFAULT_K1_BOUNDS = (0.0, 4.0)
 _LOG10_K0_SPAN = 12.0  # pattern-search / least-squares search ±12 decades about the start
 _FAMILY_SIZE = 41
+_ROOT_TOL = 1e-9  # largest |residual| / |observation| of a converged root solve
+_EXACT_TOL = 1e-5  # the same for a pattern search on one observation (mesh tolerance 1e-6 in log10 k0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,6 +122,11 @@ class Identification:
         the observation set, the fitted tip load and axis tilt, the
         identifiability verdict; ``observations`` then holds one (depth,
         observed lateral) row per point.
+    k0_solutions : ndarray or None
+        Method ``"root"``: every k0 that reproduces the observation, ascending
+        (more than one only at large loads, where v(k0) is not monotone).
+    ambiguous : bool
+        True when several k0 reproduce the observation; ``k0`` is the largest.
     """
 
     model: LumpedModel
@@ -132,6 +146,8 @@ class Identification:
     family_k0: np.ndarray | None = None
     k1_given: bool = False
     details: object | None = None
+    k0_solutions: np.ndarray | None = None
+    ambiguous: bool = False
 
     @property
     def residual_rms(self) -> float:
@@ -216,7 +232,7 @@ class Identification:
         along = defl * math.copysign(1.0, q)
         if along <= 0.0:  # no deflection: k0 -> infinity, the needle stays on its axis
             return np.zeros_like(d)
-        if along >= abs(reachable_deflection(self.model, q, depth)):
+        if along >= abs(reachable_deflection(self.model, q, depth, k1=k1)):
             return self.model.tip_deflection(d, q, 0.0, k1)
         return self.model.tip_deflection(d, q, _root_k0(self.model, q, depth, defl, k1)[0], k1)
 
@@ -250,100 +266,30 @@ class Identification:
         return np.sqrt(np.maximum(var, 0.0))
 
 
-@dataclass(frozen=True)
-class PatternSearchResult:
-    """Result of :func:`pattern_search`."""
+def reachable_deflection(
+    model: LumpedModel, tip_load: float, depth: float, *, k1: float | None = None,
+    k1_bounds: tuple[float, float] = DEFAULT_K1_BOUNDS,
+) -> float:
+    """Largest tip deflection (m, signed like the load) any k0 >= 0 can give at ``depth`` (m).
 
-    x: np.ndarray
-    fun: float
-    iterations: int
-    evaluations: int
-    mesh_size: float
-    converged: bool
-    message: str
-
-
-def pattern_search(
-    fun,
-    x0,
-    lower,
-    upper,
-    scale=None,
-    initial_mesh: float = 1.0,
-    mesh_tol: float = 1e-6,
-    fun_tol: float = 1e-6,
-    max_iter: int | None = None,
-    max_evals: int | None = None,
-    target: float = 0.0,
-) -> PatternSearchResult:
-    """Generalized pattern search with the 2N positive basis (bounded).
-
-    Each iteration polls x ± Δ·scale_i·e_i in the order +e_1 … +e_N, −e_1 …
-    −e_N, stopping at the first point that lowers ``fun`` (opportunistic
-    poll). A successful poll moves there and doubles Δ; a failed one halves Δ.
-    Trial points outside [lower, upper] are projected onto the bounds.
-
-    Stops when Δ < ``mesh_tol``, when a successful step improves ``fun`` by
-    less than ``fun_tol``·(1 + |fun|) while Δ < ``mesh_tol``, when ``fun`` <= ``target``,
-    or at ``max_iter`` / ``max_evals`` (100·N and 2000·N by default).
-
-    Parameters
-    ----------
-    fun : callable
-        Objective, ``fun(x) -> float``.
-    x0, lower, upper, scale : array_like, shape (N,)
-        Start, bounds and per-coordinate mesh scale (default 1).
+    For moderate loads it is the no-tissue (k0 = 0) deflection, and every
+    deflection strictly between 0 and it is reached by exactly one k0 for each
+    k1. At large loads the no-tissue needle may curl past its axis while some
+    k0 > 0 deflects it further along the load: then it is the maximum over k0
+    (:func:`needlebend.model.k0_roots.max_deflection`) for ``k1``, or, with
+    ``k1=None``, over 9 values of k1 evenly spaced in ``k1_bounds``.
     """
-    x = np.clip(np.asarray(x0, dtype=float), lower, upper)
-    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
-    nvar = x.size
-    scale = np.ones(nvar) if scale is None else np.asarray(scale, float)
-    max_iter = 100 * nvar if max_iter is None else max_iter
-    max_evals = 2000 * nvar if max_evals is None else max_evals
-    directions = np.vstack([np.eye(nvar), -np.eye(nvar)])
-    f = fun(x)
-    evals, mesh, message, converged = 1, initial_mesh, "maximum iterations reached", False
-    it = 0
-    for it in range(1, max_iter + 1):
-        if f <= target:
-            message, converged = "objective reached its target", True
-            break
-        improved = False
-        for direction in directions:
-            trial = np.clip(x + mesh * scale * direction, lower, upper)
-            if np.array_equal(trial, x):
-                continue
-            f_trial = fun(trial)
-            evals += 1
-            if f_trial < f:
-                gain = f - f_trial
-                x, f, improved = trial, f_trial, True
-                break
-            if evals >= max_evals:
-                break
-        if evals >= max_evals:
-            message = "maximum function evaluations reached"
-            break
-        if improved:
-            if mesh < mesh_tol and gain < fun_tol * (1.0 + abs(f)):
-                message, converged = "change in objective below tolerance", True
-                break
-            mesh *= 2.0
-        else:
-            mesh *= 0.5
-            if mesh < mesh_tol:
-                message, converged = "mesh size below tolerance", True
-                break
-    return PatternSearchResult(x, float(f), it, evals, mesh, converged, message)
-
-
-def reachable_deflection(model: LumpedModel, tip_load: float, depth: float) -> float:
-    """Largest tip deflection any k0 >= 0 can give at ``depth`` (m): the k0 = 0 value, m.
-
-    Every deflection strictly between 0 and this value is reached by exactly
-    one k0 for each k1.
-    """
-    return model.tip_deflection(depth, tip_load, 0.0, 1.0)
+    q = model.check_tip_load(tip_load)
+    if q == 0.0:
+        raise ValueError("tip_load must be non-zero (got 0)")
+    depth = check_in_range("depth", depth, 0.0, model.needle.length, "m")
+    if k1 is not None:
+        k1s = [check_in_range("k1", k1, *K1_RANGE, closed_low=True)]
+    elif is_monotone(model, q, depth, min(k1_bounds)):  # v(0) is the maximum for every k1 >= 0 alike
+        k1s = [max(min(k1_bounds), 0.0)]
+    else:
+        k1s = np.linspace(*k1_bounds, 9)
+    return math.copysign(max(abs(max_deflection(model, q, depth, float(k))) for k in k1s), q)
 
 
 def identify(
@@ -379,18 +325,13 @@ def identify(
     Identification
     """
     started = time.perf_counter()
-    q = check_finite("tip_load", tip_load)
-    if q == 0.0:
-        raise ValueError("tip_load must be non-zero (got 0)")
-    obs = _check_observations(model, q, observations)
+    q = _check_load(model, tip_load)
     if method not in METHODS:
         raise ValueError(f"method must be one of {list(METHODS)} (got {method!r})")
-    lo = check_in_range("k1_bounds[0]", k1_bounds[0], *K1_RANGE, closed_low=True)
-    hi = check_in_range("k1_bounds[1]", k1_bounds[1], *K1_RANGE, closed_low=True)
-    if not lo < hi:
-        raise ValueError(f"k1_bounds must be increasing (got {k1_bounds!r})")
+    lo, hi = _check_k1_bounds(k1_bounds)
     if k1 is not None:
         k1 = check_in_range("k1", k1, *K1_RANGE, closed_low=True)
+    obs = _check_observations(model, q, observations, k1, (lo, hi))
     if method == "auto":
         if len(obs) == 1:
             method = "root" if k1 is not None else "pattern-search"
@@ -406,6 +347,22 @@ def identify(
 
 
 # ---------------------------------------------------------------------- helpers
+def _check_load(model: LumpedModel, tip_load) -> float:
+    """Q as a float: non-zero and within the model's bound |Q|·L²/EI <= MAX_TIP_LOAD (one rule, in the model)."""
+    q = model.check_tip_load(tip_load)
+    if q == 0.0:
+        raise ValueError("tip_load must be non-zero (got 0)")
+    return q
+
+
+def _check_k1_bounds(k1_bounds) -> tuple[float, float]:
+    lo = check_in_range("k1_bounds[0]", k1_bounds[0], *K1_RANGE, closed_low=True)
+    hi = check_in_range("k1_bounds[1]", k1_bounds[1], *K1_RANGE, closed_low=True)
+    if not lo < hi:
+        raise ValueError(f"k1_bounds must be increasing (got {k1_bounds!r})")
+    return lo, hi
+
+
 def _as_pairs(observations, pair: str) -> np.ndarray:
     """``observations`` as an (m, 2) float array, or a one-line error naming the ``pair`` layout."""
     try:
@@ -417,7 +374,7 @@ def _as_pairs(observations, pair: str) -> np.ndarray:
     return obs
 
 
-def _check_observations(model: LumpedModel, q: float, observations) -> np.ndarray:
+def _check_observations(model: LumpedModel, q: float, observations, k1, k1_bounds) -> np.ndarray:
     obs = _as_pairs(observations, "(depth_m, deflection_m)")
     length = model.needle.length
     for j, (depth, defl) in enumerate(obs):
@@ -425,7 +382,7 @@ def _check_observations(model: LumpedModel, q: float, observations) -> np.ndarra
             raise ValueError(f"observation {j + 1}: depth must be in (0, {length:g}] m (got {depth!r})")
         if not math.isfinite(defl):
             raise ValueError(f"observation {j + 1}: deflection must be finite (got {defl!r})")
-        reach = model.depth_evaluator(depth, 1.0).raw(q, 0.0)
+        reach = reachable_deflection(model, q, depth, k1=k1, k1_bounds=k1_bounds)
         if not 0.0 < defl / math.copysign(1.0, q) < abs(reach):
             raise ValueError(
                 f"observation {j + 1}: deflection at depth {depth:g} m must be in (0, {abs(reach):g}) m "
@@ -440,36 +397,16 @@ def _k0_start(model: LumpedModel, depth: float, k1: float) -> float:
 
 
 def _root_k0(model: LumpedModel, q: float, depth: float, defl: float, k1: float):
-    """k0 reproducing one observation for a given k1; (k0, evaluations, iterations)."""
-    raw = model.depth_evaluator(depth, k1).raw
-    evals = 0
+    """The largest k0 reproducing one observation for a given k1; (k0, evaluations, iterations, all roots).
 
-    def gap(log_k0):
-        nonlocal evals
-        evals += 1
-        return (raw(q, math.exp(log_k0)) - defl) / defl
-
-    u0 = math.log(_k0_start(model, depth, k1))
-    lo, hi = u0 - 2.3, u0 + 2.3
-    g_lo, g_hi = gap(lo), gap(hi)
-    step = 4.6
-    while g_lo < 0.0:  # deflection too small: less tissue
-        hi, g_hi = lo, g_lo
-        lo -= step
-        step *= 2.0
-        if lo < -745.0:  # exp underflows: the root is k0 ~ 0
-            return 0.0, evals, 0
-        g_lo = gap(lo)
-    step = 4.6
-    while g_hi > 0.0:  # deflection too large: more tissue
-        lo, g_lo = hi, g_hi
-        hi += step
-        step *= 2.0
-        if hi > 709.0:
-            raise ValueError(f"no finite k0 reproduces deflection {defl:g} m at depth {depth:g} m")
-        g_hi = gap(hi)
-    u, info = optimize.brentq(gap, lo, hi, xtol=1e-12, rtol=4 * np.finfo(float).eps, full_output=True)
-    return math.exp(u), evals, info.iterations
+    The largest root lies on the branch that continues the small-load
+    solution (deflection decreasing to 0 as k0 grows); ValueError when no
+    k0 >= 0 reproduces the observation.
+    """
+    roots, evals, iters = k0_roots(model, q, depth, defl, k1)
+    if not roots:
+        raise ValueError(f"no k0 >= 0 reproduces deflection {defl:g} m at depth {depth:g} m for k1 = {k1:g}")
+    return roots[-1], evals, iters, roots
 
 
 def _residuals(model, q, obs, k0, k1) -> np.ndarray:
@@ -477,17 +414,24 @@ def _residuals(model, q, obs, k0, k1) -> np.ndarray:
 
 
 def _family(model, q, depth, defl, k1_bounds):
-    k1s = np.linspace(k1_bounds[0], k1_bounds[1], _FAMILY_SIZE)
-    k0s = np.array([_root_k0(model, q, depth, defl, k1)[0] for k1 in k1s])
-    return k1s, k0s
+    """The (k1, k0) pairs that reproduce one observation, k1 on a grid (k1 values no k0 reaches are left out)."""
+    k1s, k0s = [], []
+    for k1 in np.linspace(k1_bounds[0], k1_bounds[1], _FAMILY_SIZE):
+        roots = k0_roots(model, q, depth, defl, float(k1))[0]
+        if roots:
+            k1s.append(float(k1))
+            k0s.append(roots[-1])
+    return np.array(k1s), np.array(k0s)
 
 
 def _identify_root(model, q, obs, k1, started) -> Identification:
     depth, defl = obs[0]
-    k0, evals, iters = _root_k0(model, q, depth, defl, k1)
+    k0, evals, iters, roots = _root_k0(model, q, depth, defl, k1)
     res = np.array([model.depth_evaluator(depth, k1).raw(q, k0) - defl])
+    converged = bool(abs(res[0]) <= _ROOT_TOL * abs(defl))
     return Identification(
-        model, q, k0, k1, obs, res, "root", iters, evals, time.perf_counter() - started, True, k1_given=True
+        model, q, k0, k1, obs, res, "root", iters, evals, time.perf_counter() - started, converged, k1_given=True,
+        k0_solutions=np.array(roots), ambiguous=len(roots) > 1,
     )
 
 
@@ -523,9 +467,11 @@ def _identify_pattern_search(model, q, obs, k1, k1_bounds, started) -> Identific
     family_k1 = family_k0 = None
     if k1 is None and len(obs) == 1:
         family_k1, family_k0 = _family(model, q, obs[0, 0], obs[0, 1], k1_bounds)
+    # one observation can be met exactly: a search that stopped short of it has not converged
+    converged = ps.converged and (len(obs) > 1 or abs(res[0]) <= _EXACT_TOL * abs(obs[0, 1]))
     return Identification(
         model, q, k0_hat, k1_hat, obs, res, "pattern-search", ps.iterations, ps.evaluations,
-        time.perf_counter() - started, ps.converged,
+        time.perf_counter() - started, converged,
         ill_conditioned=(k1 is None and len(np.unique(obs[:, 0])) < 2),
         family_k1=family_k1, family_k0=family_k0, k1_given=k1 is not None,
     )
@@ -548,9 +494,9 @@ def _identify_least_squares(model, q, obs, k1, k1_bounds, started) -> Identifica
     grid = np.linspace(k1_bounds[0], k1_bounds[1], 9) if k1 is None else np.array([k1])
     starts = []
     for k1_ in grid:
-        k0_, n_ev, _ = _root_k0(model, q, d_ref, v_ref, k1_)
+        roots, n_ev, _ = k0_roots(model, q, d_ref, v_ref, float(k1_))
         evals += n_ev
-        k0_ = max(k0_, 1e-300)
+        k0_ = max(roots[-1] if roots else _k0_start(model, d_ref, k1_), 1e-300)
         starts.append((np.sum(_residuals(model, q, obs, k0_, k1_) ** 2), math.log(k0_), k1_))
     _, u0, k1_0 = min(starts)
     k0_hat, k1_hat, sol, cond, ill = _fit_log_k0_k1(residual, u0, k1_0, k1, k1_bounds, obs[:, 0])
@@ -659,18 +605,13 @@ def identify_fixed_plane(
         predicts the tip as usual.
     """
     started = time.perf_counter()
-    q = check_finite("tip_load", tip_load)
-    if q == 0.0:
-        raise ValueError("tip_load must be non-zero (got 0)")
+    q = _check_load(model, tip_load)
     length = model.needle.length
     plane = check_finite("plane_depth", plane_depth)
     if not 0.0 < plane < length:
         raise ValueError(f"plane_depth must be in (0, {length:g}) m, inside the needle's reach (got {plane_depth!r})")
     obs = _check_plane_observations(model, plane, observations)
-    lo = check_in_range("k1_bounds[0]", k1_bounds[0], *K1_RANGE, closed_low=True)
-    hi = check_in_range("k1_bounds[1]", k1_bounds[1], *K1_RANGE, closed_low=True)
-    if not lo < hi:
-        raise ValueError(f"k1_bounds must be increasing (got {k1_bounds!r})")
+    lo, hi = _check_k1_bounds(k1_bounds)
     if k1 is not None:
         k1 = check_in_range("k1", k1, *K1_RANGE, closed_low=True)
     evals = 0
@@ -694,16 +635,16 @@ def identify_fixed_plane(
     else:
         # the crossing observation is a tip observation at the plane: root-solve k0 on it for each k1 of a grid
         d_c, v_c = obs[np.argmin(obs[:, 0])]
-        reach = model.depth_evaluator(plane, 1.0).raw(q, 0.0)
-        usable = 0.0 < v_c / math.copysign(1.0, q) < abs(reach)
+        usable = 0.0 < v_c / math.copysign(1.0, q)
         grid = np.linspace(lo, hi, 9) if k1 is None else np.array([k1])
         starts = []
         for k1_ in grid:
+            roots = []
             if usable:
-                k0_, n_ev, _ = _root_k0(model, q, plane, v_c, k1_)
+                roots, n_ev, _ = k0_roots(model, q, plane, v_c, float(k1_))
                 evals += n_ev
-            else:  # noise put the crossing out of reach: the paper's start (tissue term = joint stiffness)
-                k0_ = _k0_start(model, plane, k1_)
+            # noise may put the crossing out of reach: then the paper's start (tissue term = joint stiffness)
+            k0_ = roots[-1] if roots else _k0_start(model, plane, k1_)
             k0_ = max(k0_, 1e-300)
             sse = float(np.sum(((predicted(k0_, k1_) - obs[:, 1]) / scale) ** 2))
             starts.append((sse, math.log(k0_), k1_))

@@ -210,8 +210,11 @@ class LumpedModel:
         """Largest |Q| accepted, N: ``MAX_TIP_LOAD``·EI/L² (beyond it the needle would curl up on itself)."""
         return MAX_TIP_LOAD * self.needle.flexural_rigidity / self.needle.length**2
 
-    def _check_tip_load(self, tip_load) -> float:
+    def check_tip_load(self, tip_load) -> float:
+        """``tip_load`` (N) as a float, or ValueError unless |Q| <= :attr:`max_tip_load` (the one place of this rule)."""
         return _check_tip_load(tip_load, self.max_tip_load)
+
+    _check_tip_load = check_tip_load
 
     def depth_evaluator(self, depth: float, k1: float):
         """A fast scalar function ``(tip_load, k0) -> tip deflection`` at one depth.
