@@ -86,7 +86,13 @@ def test_converged_means_the_residual_is_within_tolerance(load, k0, k1, depth):
     result = identify(MODEL, load, [(depth, observed)], k1=k1)
     assert result.converged
     assert abs(result.residuals[0]) <= 1e-9 * observed
-    assert np.any(np.abs(np.log(result.k0_solutions / k0)) < 1e-6)
+    for root in result.k0_solutions:
+        assert MODEL.tip_deflection(depth, load, root, k1) == pytest.approx(observed, rel=1e-9)
+    # the truth is among the solutions: to 1e-6 in ln k0, or as well as a flat v(k0) lets any method tell
+    h = 1e-3
+    slope = abs(MODEL.tip_deflection(depth, load, k0 * math.exp(h), k1) - MODEL.tip_deflection(depth, load, k0 * math.exp(-h), k1))
+    tol = 1e-6 if slope / (2 * h) > 1e-3 * observed else 1e-2
+    assert np.min(np.abs(np.log(result.k0_solutions / k0))) < tol
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])

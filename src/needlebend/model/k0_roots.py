@@ -42,6 +42,7 @@ MONOTONE_LOAD = 2.0
 _SCAN_STEP = 0.2  # grid step in ln k0 of the scan beyond the monotone regime
 _MARGIN = 25.0  # ln of the factor (7e10) by which the tissue is negligible / dominant at the scan's ends
 _XTOL = 1e-12  # root tolerance in ln k0
+_TOUCH_TOL = 1e-10  # |v − v_obs| / v_obs accepted as a root where v only touches the observation
 
 
 def is_monotone(model: LumpedModel, tip_load: float, depth: float, k1: float) -> bool:
@@ -125,6 +126,17 @@ def _scanned_roots(model, gap, depth, k1, refine) -> list:
             roots.append(math.exp(a))
         elif ga * gb < 0.0:
             roots.append(refine(a, b))
+    for i in range(1, len(grid) - 1):  # a local extremum of v(k0) near the observation: two roots in one cell, or a touch
+        g = values[i]
+        if g * values[i - 1] > 0.0 and g * values[i + 1] > 0.0 and abs(g) <= min(abs(values[i - 1]), abs(values[i + 1])):
+            sign = math.copysign(1.0, g)
+            a, b = grid[i - 1], grid[i + 1]
+            res = optimize.minimize_scalar(lambda u: sign * gap(u), bounds=(a, b), method="bounded", options={"xatol": 1e-12})
+            g_ext = sign * res.fun
+            if g_ext * g < 0.0:  # the extremum crosses the observation: a root on either side of it
+                roots.extend([refine(a, res.x), refine(res.x, b)])
+            elif abs(g_ext) <= _TOUCH_TOL:
+                roots.append(math.exp(res.x))
     lo, g_lo = grid[-1], values[-1]
     if g_lo > 0.0:  # still too much deflection with dominant tissue: the decreasing tail beyond the grid
         step = 4.6
