@@ -255,3 +255,17 @@ def test_given_load_opposite_the_data_is_refused():
         fit_observations(MODEL, obs, tip_load=1.0)
     r = fit_observations(MODEL, obs, k1=1.5)  # Q fitted: its sign from the data
     assert r.tip_load < 0
+
+
+def test_a_weakly_determined_tip_load_is_called_so():
+    """Q = 4 N, k0 = 2000, k1 = 1: shapes that many (Q, k0) pairs fit almost alike, said in the verdict."""
+    rng = np.random.default_rng(0)
+    obs = []
+    for d in DEPTHS:
+        a, v = _model_shape(d, q=4.0, k0=2000.0, k1=1.0)
+        obs.append(Observation.shape(d, a, v + rng.normal(0.0, 20e-6, a.size), 20e-6))
+    r = fit_observations(MODEL, ObservationSet(tuple(obs)))
+    sd = r.details.parameter_sd["tip_load"]
+    assert sd > 0.1
+    assert "poorly determined: Q" in r.details.verdict
+    assert abs(math.log(r.tip_load / 4.0)) < 3 * sd  # the truth within 3 SD of the fitted value

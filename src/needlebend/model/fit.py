@@ -68,6 +68,7 @@ __all__ = ["FitDetails", "fit_observations", "ILL_CONDITIONED"]
 
 ILL_CONDITIONED = 1e8  # condition number of the weighted Jacobian above which a fit is flagged
 _LOG_SPAN = 12.0 * math.log(10.0)  # k0 (and |Q|) searched ±12 decades about the start
+_MAX_NFEV = 200  # least-squares iterations (each a few evaluations); well-posed fits take 5-20
 _LINEAR_LOAD = 1e-4  # |Q|·L²/EI of the probe load that scales Q to the data (deflection ∝ Q there)
 
 
@@ -314,8 +315,9 @@ def fit_observations(
         return prob.misfit(*prob.unpack(x, sign)) * weights
 
     sol = optimize.least_squares(
-        residual, x0, bounds=(lb, ub), method="dogbox", xtol=1e-10, ftol=1e-10, gtol=1e-10
+        residual, x0, bounds=(lb, ub), method="dogbox", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=_MAX_NFEV
     )
+    stopped = sol.status == 0  # the evaluation limit, not a tolerance
     x = sol.x
     q, k0, k1_hat, tilt = prob.unpack(x, sign)
     misfit = prob.misfit(q, k0, k1_hat, tilt)
@@ -328,12 +330,12 @@ def fit_observations(
     psd = _parameter_sd(jac, weights, misfit, obs.has_sd, ill, prob.names, prob.s_ref)
     details = FitDetails(
         obs, prob.names, x.copy(), prob.s_ref, jac, tilt, q_given is None, bool(fit_tilt), at_bound,
-        _verdict(prob.names, cond, ill, at_bound, jac * weights[:, None], obs), psd, chi2,
+        _verdict(prob.names, cond, ill, at_bound, jac * weights[:, None], obs, psd, stopped), psd, chi2,
     )
     rows = np.column_stack([np.concatenate([[o.depth] * o.n_points for o in obs]), prob.lateral])
     return Identification(
         model, q, k0, k1_hat, rows, misfit, "observations", int(sol.nfev), prob.evaluations,
-        time.perf_counter() - started, bool(sol.success) and not at_bound, ill_conditioned=ill,
+        time.perf_counter() - started, bool(sol.success) and not at_bound and not stopped, ill_conditioned=ill,
         condition_number=cond, k1_given=k1_given is not None, details=details,
     )
 
@@ -424,8 +426,14 @@ def _parameter_sd(jac, weights, misfit, has_sd: bool, ill: bool, names, s_ref) -
 _LABELS = {"log_tip_load": "Q", "log_stiffness": "k0", "k1": "k1", "tilt": "axis tilt"}
 
 
-def _verdict(names, cond, ill, at_bound, jw, obs) -> str:
-    """Identifiability in one line: what is determined, and what is not."""
+#: Above these 1-SD uncertainties a fitted parameter is called poorly determined.
+POOR_RELATIVE_SD = 0.10  # Q and k0
+POOR_K1_SD = 0.1
+POOR_TILT_SD = math.radians(0.5)
+
+
+def _verdict(names, cond, ill, at_bound, jw, obs, psd, stopped) -> str:
+    """Identifiability in one line: what is determined, how well, and what is not."""
     fitted = ", ".join(_LABELS[n] for n in names)
     where = f"{obs.n_points} points of {len(obs)} observations at {obs.n_depths} depths"
     if ill:
@@ -435,7 +443,22 @@ def _verdict(names, cond, ill, at_bound, jw, obs) -> str:
             worst = f"; least determined: {_LABELS[names[int(np.argmax(np.abs(vt[-1])))]]}"
         return f"{fitted} NOT determined by {where} (condition number {cond:.3g}{worst}): give more depths or fix a parameter"
     tail = f"; at the bound of its range: {', '.join(_LABELS[n] for n in at_bound)}" if at_bound else ""
-    return f"{fitted} determined by {where} (condition number {cond:.3g}){tail}"
+    tail += "; the solver stopped at its evaluation limit" if stopped else ""
+    if psd is None:
+        return f"{fitted} fitted to {where} (condition number {cond:.3g}; no uncertainty: give SDs or more points){tail}"
+    parts, poor = [], []
+    for key, label, limit, fmt in (
+        ("tip_load", "Q", POOR_RELATIVE_SD, lambda v: f"{100 * v:.2g} %"),
+        ("k0", "k0", POOR_RELATIVE_SD, lambda v: f"{100 * v:.2g} %"),
+        ("k1", "k1", POOR_K1_SD, lambda v: f"{v:.2g}"),
+        ("tilt", "axis tilt", POOR_TILT_SD, lambda v: f"{math.degrees(v):.2g}°"),
+    ):
+        if key in psd:
+            parts.append(f"{label} ± {fmt(psd[key])}")
+            if psd[key] > limit:
+                poor.append(label)
+    state = f"poorly determined: {', '.join(poor)}" if poor else "determined"
+    return f"{fitted} {state} by {where} (1 SD: {', '.join(parts)}; condition number {cond:.3g}){tail}"
 
 
 def _path_gradient(result: Identification, details: FitDetails, d: np.ndarray) -> np.ndarray:

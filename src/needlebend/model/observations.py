@@ -42,7 +42,7 @@ import numpy as np
 
 from .._checks import check_nonnegative, check_positive
 
-__all__ = ["ReferenceAxis", "Observation", "ObservationSet", "KINDS", "tracked_observations"]
+__all__ = ["ReferenceAxis", "Observation", "ObservationSet", "KINDS", "tracked_observations", "check_depths_forward"]
 
 KINDS = ("tip", "plane", "shape")
 MIN_SHAPE_POINTS = 3
@@ -276,6 +276,24 @@ class ObservationSet:
                 raise ValueError(f"observation {j + 1}: {exc}") from None
 
 
+def check_depths_forward(depths, max_backstep: float = 0.5e-3) -> None:
+    """ValueError if the depth (m) of a frame falls more than ``max_backstep`` (m) below the frame before.
+
+    NaN depths (invalid poses) are skipped; frames are numbered from 0.
+    """
+    back = check_nonnegative("max_backstep", max_backstep, "m")
+    d = np.asarray(depths, dtype=float).reshape(-1)
+    keep = np.flatnonzero(np.isfinite(d))
+    steps = np.diff(d[keep])
+    if steps.size and steps.min() < -back:
+        j = int(np.argmin(steps))
+        a, b = int(keep[j]), int(keep[j + 1])
+        raise ValueError(
+            f"depths go backwards: frame {a} at {d[a] * 1e3:.3f} mm, frame {b} at {d[b] * 1e3:.3f} mm "
+            f"(more than max_backstep = {back * 1e3:g} mm); the needle was retracted or the frames are out of order"
+        )
+
+
 def tracked_observations(
     depths,
     deflections,
@@ -307,19 +325,10 @@ def tracked_observations(
     v = np.asarray(deflections, dtype=float).reshape(-1)
     if d.shape != v.shape:
         raise ValueError(f"depths and deflections must have the same length (got {d.size} and {v.size})")
-    back = check_nonnegative("max_backstep", max_backstep, "m")
     keep = np.flatnonzero(np.isfinite(d) & np.isfinite(v))
     if keep.size == 0:
         raise ValueError("no frame has both a depth and a deflection")
-    dk = d[keep]
-    steps = np.diff(dk)
-    if steps.size and steps.min() < -back:
-        j = int(np.argmin(steps))
-        raise ValueError(
-            f"depths go backwards: frame {int(keep[j])} at {dk[j] * 1e3:.3f} mm, frame {int(keep[j + 1])} at "
-            f"{dk[j + 1] * 1e3:.3f} mm (more than max_backstep = {back * 1e3:g} mm); the needle was retracted "
-            "or the frames are out of order"
-        )
+    check_depths_forward(d, max_backstep)
     obs = []
     for i in keep:
         if not d[i] > 0.0:
