@@ -24,6 +24,7 @@ repeats; the figures depend on the machine (printed first).
 from __future__ import annotations
 
 import argparse
+import time
 import warnings
 
 import numpy as np
@@ -41,7 +42,7 @@ from needlebend.imaging.synthetic import (
     longitudinal_image,
     transverse_sequence,
 )
-from needlebend.imaging.transverse import track, track_centroid
+from needlebend.imaging.transverse import Tracker, track, track_centroid
 
 from _bench import machine, median_time  # noqa: E402 (benchmarks/ is on sys.path)
 
@@ -120,7 +121,14 @@ def transverse_speed(repeat: int):
     n = seq.frames.shape[0]
     t_robust = median_time(lambda: track(seq.frames, H_US, R, start_px=start), repeat) / n
     t_centroid = median_time(lambda: track_centroid(seq.frames, H_US, start_px=start), repeat) / n
-    return t_robust * 1e3, t_centroid * 1e3
+    per_frame = []  # the streaming tracker, one update per frame (what the live service calls)
+    for _ in range(repeat):
+        tracker = Tracker(H_US, R, start_px=start)
+        for f in seq.frames:
+            t0 = time.perf_counter()
+            tracker.update(f)
+            per_frame.append(time.perf_counter() - t0)
+    return t_robust * 1e3, t_centroid * 1e3, float(np.median(per_frame)) * 1e3
 
 
 # ---------------------------------------------------------------- longitudinal
@@ -225,8 +233,9 @@ def main() -> None:
     print()
 
     rep = 3 if quick else 7
-    tr, ts = transverse_speed(rep)
+    tr, ts, tu = transverse_speed(rep)
     print(f"Transverse speed, 640x480 frames: robust track {tr:.2f} ms/frame; centroid (Rossa et al.) {ts:.2f} ms/frame (median of {rep})")
+    print(f"Transverse streaming Tracker.update, 640x480: median {tu:.2f} ms/frame (target <= 2 ms)")
     print()
 
     lseeds = list(range(3 if quick else 10))

@@ -3,7 +3,8 @@
 A peer on 127.0.0.1 streams 640x480 transverse frames (synthetic B-mode, the
 needle following a simulated insertion) with a depth TRANSFORM at 30 frames/s
 to :class:`needlebend.live.LiveService` (server mode, ephemeral port) and reads
-the publications back. Reported:
+the publications back. The service tracks with the streaming tracker
+(:class:`needlebend.imaging.transverse.Tracker`, one ``update`` per frame). Reported:
 
 * service latency: from the moment the IMAGE message is completely received
   to the moment the last prediction message of that frame has been handed to
@@ -140,7 +141,10 @@ def main(argv=None) -> int:
             now = time.perf_counter()
             if now - start >= seconds:
                 break
-            k = n_sent % len(imgs)  # cycle through the insertion (depth resets: a new insertion each cycle)
+            # forth and back through the insertion (in, then out): the needle moves continuously, as in a
+            # real stream (a jump back to the surface every cycle would make the tracker reacquire each time)
+            cyc = n_sent % (2 * len(imgs) - 2)
+            k = cyc if cyc < len(imgs) else 2 * len(imgs) - 2 - cyc
             d = depths[idx[k]]
             ts = round(1e6 + n_sent * period, 3)
             tr = np.eye(4)
@@ -181,7 +185,8 @@ def main(argv=None) -> int:
         "recorded_to": tmp,
         "rss_mb": mem,
         "rss_growth_mb": (mem[-1] - mem[1]) if len(mem) >= 3 else None,
-        "target_median_ms": 10.0,
+        "target_median_ms": 5.0,
+        "target_p99_ms": 15.0,
     }
     if a.json:
         print(json.dumps(result))
@@ -189,7 +194,7 @@ def main(argv=None) -> int:
         s = result["service_latency_ms"]
         print(f"{n_sent} frames of 640x480 at {a.fps:g} fps over loopback")
         print(f"service latency (IMAGE received -> prediction published): median {s['median']:.2f} ms, "
-              f"p99 {s['p99']:.2f} ms, max {s['max']:.2f} ms (target median <= 10 ms)")
+              f"p99 {s['p99']:.2f} ms, max {s['max']:.2f} ms (targets: median <= 5 ms, p99 <= 15 ms)")
         after = "n/a" if s["max_after_first"] is None else f"{s['max_after_first']:.1f} ms"
         print(f"first frame (whole-frame needle search) {s['first_frame']:.1f} ms; max after it {after}; "
               f"{s['frames_over_30ms']} frames over 30 ms")
@@ -201,7 +206,7 @@ def main(argv=None) -> int:
         if mem:
             print(f"RSS every 10 s (MB): {', '.join(f'{m:.0f}' for m in mem)}; growth after warm-up: "
                   f"{result['rss_growth_mb'] if result['rss_growth_mb'] is not None else 'n/a'}")
-    ok = np.median(lat) <= 10.0
+    ok = np.median(lat) <= 5.0 and np.percentile(lat, 99) <= 15.0
     return 0 if ok else 1
 
 

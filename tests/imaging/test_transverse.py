@@ -284,3 +284,44 @@ def test_integer_shift_equals_scipy_nearest(axis, by):
     a = np.random.default_rng(abs(by) + 100 * axis).random((37, 53)).astype(np.float32)
     shift = (by, 0) if axis == 0 else (0, by)
     np.testing.assert_array_equal(_shifted(a, by, axis), ndi.shift(a, shift, order=0, mode="nearest"))
+
+
+# ---------------------------------------------------------------- streaming
+def test_streaming_tracker_equals_batch_through_dropout_clutter_and_reacquisition():
+    from needlebend.imaging.transverse import Tracker
+
+    n = 30
+    c = path(n, move=(0.0008, 0.0003))
+    calc = Calcification(x_m=c[0, 0] + 3.5e-3, y_m=c[0, 1] + 0.3e-3, contrast_db=24.0)
+    vis = np.ones(n)
+    vis[10:18] = 0.0
+    scene = TransverseScene(shape_px=SHAPE, calcifications=(calc,),
+                            boundaries=(Boundary(depth_m=c[0, 1] + 2.5e-3, slope=0.03, contrast_db=14.0),))
+    seq = transverse_sequence(scene, c, 7, visible=vis)
+    batch = track(seq.frames, H, R, start_px=top_px(c)[0])
+    assert not batch.found[10:18].any() and batch.found[19:].all()
+    tracker = Tracker(H, R, start_px=top_px(c)[0])
+    points = [tracker.update(f) for f in seq.frames]
+    np.testing.assert_array_equal([p.x_px for p in points], batch.x_px)
+    np.testing.assert_array_equal([p.y_px for p in points], batch.y_px)
+    np.testing.assert_array_equal([p.confidence for p in points], batch.confidence)
+    np.testing.assert_array_equal([p.found for p in points], batch.found)
+    np.testing.assert_array_equal([p.roi_px for p in points], batch.roi_px)
+    # without a start, the first update searches the frame (find_needle) like track()
+    auto = Tracker(H, R)
+    assert [auto.update(f).x_px for f in seq.frames[:3]] == pytest.approx(track(seq.frames[:3], H, R).x_px.tolist())
+
+
+def test_streaming_tracker_refuses_a_changed_frame():
+    from needlebend.imaging.transverse import Tracker
+
+    c = path(2)
+    seq = transverse_sequence(TransverseScene(shape_px=SHAPE), c, 1)
+    tracker = Tracker(H, R, start_px=top_px(c)[0])
+    tracker.update(seq.frames[0])
+    with pytest.raises(ValueError, match="shape"):
+        tracker.update(seq.frames[1][:-1])
+    with pytest.raises(ValueError, match="2-D"):
+        tracker.update(seq.frames)
+    with pytest.raises(ValueError, match="finite"):
+        tracker.update(np.full(SHAPE, np.nan))

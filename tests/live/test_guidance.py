@@ -151,3 +151,31 @@ def test_force_gives_the_virtual_sensor(truth):
     vs = by_device(r, "VirtualSensorTip")
     assert vs is not None and np.isfinite(float(vs.string))
     assert r.status["depth_mm"] == pytest.approx(60.0) and "virtual_sensor_mm" in r.status
+
+
+def test_live_core_tracks_exactly_like_the_batch_tracker():
+    """Frame by frame, the core's streaming tracker gives the batch track()'s positions and confidences,
+    through clutter (a boundary and a calcification as bright as the needle), dropouts and reacquisition."""
+    from needlebend.imaging.synthetic import Boundary, Calcification, TransverseScene, transverse_sequence
+    from needlebend.imaging.transverse import track
+
+    n, r = 36, PRESET.needle.outer_radius
+    t = np.linspace(0, 1, n)
+    centres = np.column_stack([0.012 + 1.5e-3 * t**1.5, 0.008 + 0.6e-3 * t])
+    scene = TransverseScene(shape_px=(200, 240), needle_radius_m=r, boundaries=(Boundary(0.011, 0.02, 14.0),),
+                            calcifications=(Calcification(0.016, 0.0085, contrast_db=20.0),))
+    vis = np.ones(n)
+    vis[14:20] = 0.0  # a dropout; the needle comes back (reacquisition)
+    vis[27] = 0.0
+    seq = transverse_sequence(scene, centres, 3, visible=vis)
+    start = tuple(centres[0] / 1e-4 - [0.0, r / 1e-4])
+    batch = track(seq.frames, 1e-4, r, start_px=start)
+    assert not batch.found[14:20].any() and batch.found[21:27].all()  # the sequence exercises what it should
+    m = image_matrix(0.05)
+    m[:3, 3] = ORIGIN_MM
+    core = GuidanceCore(config(start_px=start, axis_px=start))
+    live = [core.step(f, m, 0.05, j) for j, f in enumerate(seq.frames)]
+    np.testing.assert_array_equal([p.confidence for p in live], batch.confidence)
+    np.testing.assert_array_equal([p.tracked_px[0] for p in live], batch.x_px)
+    np.testing.assert_array_equal([p.tracked_px[1] for p in live], batch.y_px)
+    np.testing.assert_array_equal([p.found for p in live], batch.found & (batch.confidence >= 0.35))

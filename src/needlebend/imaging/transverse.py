@@ -7,7 +7,9 @@ an ``imadjust``-like intensity stretch saturates the tails
 percentiles); a threshold keeps the candidate pixels; the needle is their
 centroid. :func:`track_centroid` is exactly that, kept as the baseline.
 
-:func:`track` keeps those steps and adds what clinical images need:
+:func:`track` keeps those steps and adds what clinical images need; it is a
+loop over :class:`Tracker`, whose :meth:`Tracker.update` takes one frame at a
+time and keeps the state between frames (what the live service calls):
 
 1. *One echo, not all pixels.* The candidates are the local maxima of the
    stretched ROI smoothed over an echo-sized box whose box holds candidate
@@ -51,13 +53,15 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage as ndi
-from skimage.exposure import rescale_intensity
 
 from .._checks import check_in_range, check_positive
+from .echoes import _candidates, _Candidate, _ncc, _stretch, _template_box
 
 __all__ = [
     "TrackerSettings",
     "Track",
+    "TrackPoint",
+    "Tracker",
     "find_needle",
     "track",
     "track_centroid",
@@ -197,143 +201,6 @@ def _window(shape, centre_px, half_px) -> tuple[int, int, int, int]:
     c0, c1 = max(cx - int(half_px[0]), 0), min(cx + int(half_px[0]) + 1, cols)
     r0, r1 = max(cy - int(half_px[1]), 0), min(cy + int(half_px[1]) + 1, rows)
     return c0, r0, c1, r1
-
-
-def _stretch(roi: np.ndarray, saturate: float) -> np.ndarray:
-    """imadjust-like stretch: the ``saturate`` tails clipped, mapped to [0, 1]."""
-    lo, hi = np.percentile(roi, [100 * saturate, 100 * (1 - saturate)])
-    if hi <= lo:
-        return np.zeros(roi.shape, dtype=np.float32)
-    return rescale_intensity(roi, in_range=(float(lo), float(hi)), out_range=(0.0, 1.0)).astype(np.float32)
-
-
-# ---------------------------------------------------------------- detection
-@dataclass(frozen=True)
-class _Candidate:
-    x: float  # px, top echo (lateral centroid)
-    y: float  # px, top echo depth (not yet + radius)
-    contrast: float  # (echo grey - ROI median) / ROI IQR
-    tail: float  # (grey 1.5-4 radii below the echo - ROI median) / ROI IQR
-    patch: np.ndarray | None  # template-sized patch around the echo
-
-
-def _template_box(r_px: np.ndarray) -> tuple[int, int, int]:
-    """Template half-width, rows above and rows below the top echo, px."""
-    return int(max(2, round(2 * r_px[0]))), int(max(2, round(2 * r_px[1]))), int(max(4, round(6 * r_px[1])))
-
-
-def _patch(frame: np.ndarray, x: float, y: float, box) -> np.ndarray | None:
-    hw, up, down = box
-    cx, cy = int(round(x)), int(round(y))
-    r0, r1, c0, c1 = cy - up, cy + down + 1, cx - hw, cx + hw + 1
-    if r0 < 0 or c0 < 0 or r1 > frame.shape[0] or c1 > frame.shape[1]:
-        return None
-    return frame[r0:r1, c0:c1].astype(np.float32)
-
-
-def _tail(frame, x: float, y: float, r_px, med: float, spread: float) -> float:
-    """Contrast of the region 1.5–4 radii below an echo (the comet tail; a shadow is negative)."""
-    hw = max(1, int(round(0.6 * r_px[0])))
-    ya, yb = int(round(y + 1.5 * r_px[1])), int(round(y + 4 * r_px[1])) + 1
-    xa, xb = int(round(x)) - hw, int(round(x)) + hw + 1
-    ya, yb = max(ya, 0), min(yb, frame.shape[0])
-    xa, xb = max(xa, 0), min(xb, frame.shape[1])
-    if ya >= yb or xa >= xb:
-        return 0.0
-    return (float(frame[ya:yb, xa:xb].mean()) - med) / spread
-
-
-def _ncc(a: np.ndarray | None, b: np.ndarray | None) -> float:
-    """Normalised cross-correlation of two equal patches (0 if either is missing or flat)."""
-    if a is None or b is None or a.shape != b.shape:
-        return 0.0
-    a = a - a.mean()
-    b = b - b.mean()
-    den = math.sqrt(float(np.sum(a * a)) * float(np.sum(b * b)))
-    return float(np.sum(a * b) / den) if den > 0 else 0.0
-
-
-def _candidates(frame, window, r_px, settings: TrackerSettings, box, max_candidates: int = 8) -> list[_Candidate]:
-    """The paper's stretch and threshold in the window, then one candidate per bright echo.
-
-    Candidate echoes are the local maxima of the stretched window smoothed
-    over an echo-sized box (about 1.2 x 0.5 needle radii) whose box holds
-    candidate pixels (stretched value >= threshold), at most
-    ``max_candidates`` of them, brightest first. For each:
-    the depth is the maximum of the column profile through it (parabola
-    through three samples); the lateral position is the centroid of the
-    candidate pixels (stretched value >= threshold) in the echo's rows within
-    one radius -- the paper's average, restricted to one echo.
-    """
-    from skimage.feature import peak_local_max
-
-    c0, r0, c1, r1 = window
-    roi = frame[r0:r1, c0:c1].astype(np.float32)
-    if roi.shape[0] < 3 or roi.shape[1] < 3:
-        return []
-    q25, med, q75 = np.percentile(roi, [25, 50, 75])
-    spread = max(float(q75 - q25), 1e-6 * max(float(np.abs(roi).max()), 1.0), 1e-12)
-    s = _stretch(roi, settings.saturate)
-    box_w = max(1, int(round(0.6 * r_px[0])))
-    box_h = max(1, int(round(0.25 * r_px[1])))
-    sm = ndi.uniform_filter(s, (2 * box_h + 1, 2 * box_w + 1), mode="nearest")
-    # maxima of the smoothed window, kept where the echo box holds candidate pixels (>= threshold)
-    peaks = peak_local_max(
-        sm,
-        min_distance=max(1, int(round(0.5 * min(r_px)))),
-        threshold_abs=0.5 * settings.threshold,
-        num_peaks=3 * max_candidates,
-        exclude_border=False,
-    )
-    if len(peaks) == 0:
-        return []
-    smax = ndi.maximum_filter(s, (2 * box_h + 1, 2 * box_w + 1), mode="nearest")
-    peaks = peaks[smax[peaks[:, 0], peaks[:, 1]] >= settings.threshold][:max_candidates]
-    if len(peaks) == 0:
-        return []
-    rm = ndi.uniform_filter(roi, (2 * box_h + 1, 2 * box_w + 1), mode="nearest")
-    half_col = max(1, int(round(0.2 * r_px[0])))
-    half_lat = max(1, int(round(r_px[0])))
-    band = max(1.5, 0.25 * r_px[1])
-    search = max(2, int(round(0.3 * r_px[1])))
-    n_rows, n_cols = roi.shape
-    out = []
-    for py, px in peaks:
-        ca, cb = max(px - half_col, 0), min(px + half_col + 1, n_cols)
-        ra, rb = max(py - search, 0), min(py + search + 1, n_rows)
-        profile = roi[:, ca:cb].mean(axis=1)
-        bright = s[:, ca:cb].mean(axis=1) >= settings.threshold
-        # climb the bright run above this echo to its top, then take the first maximum below that
-        # top: the needle's surface, not a reverberation further down the tail
-        i = ra + int(np.argmax(profile[ra:rb]))
-        top = i
-        while top > 0 and bright[top - 1]:
-            top -= 1
-        i = top
-        while i + 1 < n_rows and profile[i + 1] >= profile[i]:
-            i += 1
-        flat = i
-        while flat > top and profile[flat - 1] == profile[i]:
-            flat -= 1
-        y_peak = float(i)
-        if flat < i:
-            # a saturated (flat) top: its upper part is the surface echo, the rest is tail
-            y_peak = flat + 0.5 * min(i - flat, 2)
-        elif 0 < i < n_rows - 1:
-            a, b, c = float(profile[i - 1]), float(profile[i]), float(profile[i + 1])
-            den = a - 2 * b + c
-            if den < 0:
-                y_peak = i + 0.5 * (a - c) / den
-        ya, yb = max(int(math.floor(y_peak - band)), 0), min(int(math.ceil(y_peak + band)) + 1, n_rows)
-        xa, xb = max(px - half_lat, 0), min(px + half_lat + 1, n_cols)
-        patch = s[ya:yb, xa:xb]
-        wts = np.where(patch >= settings.threshold, patch - settings.threshold + 1e-3, 0.0)
-        tot = float(wts.sum())
-        x_local = float(np.sum(wts.sum(axis=0) * np.arange(xa, xb)) / tot) if tot > 0 else float(px)
-        contrast = (float(rm[py, px]) - float(med)) / spread
-        x, y = c0 + x_local, r0 + y_peak
-        out.append(_Candidate(x, y, contrast, _tail(frame, x, y, r_px, med, spread), _patch(frame, x, y, box)))
-    return out
 
 
 #: Weight of the tail term in :func:`find_needle`: the reverberation tail is what
@@ -487,6 +354,153 @@ def _to_m(px: np.ndarray, axis: int, spacing, origin) -> np.ndarray:
     return origin[axis] + px * spacing[axis]
 
 
+@dataclass(frozen=True)
+class TrackPoint:
+    """One frame's result of :meth:`Tracker.update`.
+
+    Attributes
+    ----------
+    x_px, y_px : float
+        Centre of the needle's cross-section, pixels (column, row); NaN when
+        not found.
+    found : bool
+    confidence : float
+        In [0, 1] (module docstring, step 5).
+    roi_px : (int, int, int, int)
+        Search window: column0, row0, column1, row1 (exclusive).
+    """
+
+    x_px: float
+    y_px: float
+    found: bool
+    confidence: float
+    roi_px: tuple
+
+
+class Tracker:
+    """The streaming tracker: :meth:`update` takes one frame and returns its :class:`TrackPoint`.
+
+    It keeps what :func:`track` keeps between frames (module docstring,
+    steps 3-5): the predicted echo position, the running contrast and tail
+    references, the running template and the count of missed frames (which
+    widens the gate and the search window). :func:`track` is a loop over it,
+    so a live caller feeding frames one by one gets exactly the batch result.
+
+    Parameters
+    ----------
+    pixel_spacing_m : float or (float, float)
+        Pixel size (x, y), m.
+    needle_radius_m : float
+        Outer needle radius, m, in (0, 10 mm].
+    start_px : (x, y), optional
+        Initial position (top echo or centre), pixels; default
+        :func:`find_needle` on the first frame.
+    settings : TrackerSettings
+
+    Raises
+    ------
+    ValueError
+        Bad spacing or radius; at the first :meth:`update`, a start outside
+        the image or an ROI larger than the image.
+    """
+
+    def __init__(self, pixel_spacing_m, needle_radius_m: float = 0.635e-3, *, start_px=None,
+                 settings: TrackerSettings = TrackerSettings()):
+        self.spacing = _spacing_pair(pixel_spacing_m)
+        check_in_range("needle_radius_m", needle_radius_m, 0.0, 0.01, "m")
+        self.needle_radius_m = float(needle_radius_m)
+        self.settings = settings
+        self._r_px = needle_radius_m / self.spacing
+        self._half = roi_half_size_px(needle_radius_m, self.spacing, settings.roi_radii)
+        self._box = _template_box(self._r_px)
+        self._jump = settings.max_jump_radii * float(np.mean(self._r_px))
+        self._max_half = np.maximum(np.round(settings.max_search_radii * self._r_px), self._half).astype(int)
+        self._start = start_px
+        self._shape: tuple[int, int] | None = None
+        self._pred: np.ndarray | None = None  # predicted top-echo position, px
+        self._template: np.ndarray | None = None
+        self._ref: float | None = None
+        self._ref_tail: float | None = None
+        self.missed = 0
+
+    @property
+    def shape(self) -> tuple[int, int] | None:
+        """(rows, cols) of the frames, once the first one has been seen."""
+        return self._shape
+
+    @property
+    def acquired(self) -> bool:
+        """The needle has been found at least once (the references exist)."""
+        return self._ref is not None
+
+    def _first(self, frame: np.ndarray) -> None:
+        rows, cols = frame.shape
+        half = self._half
+        if 2 * half[0] + 1 > cols or 2 * half[1] + 1 > rows:
+            raise ValueError(
+                f"ROI of {self.settings.roi_radii:g} needle radii ({2 * half[0] + 1}x{2 * half[1] + 1} px) "
+                f"is larger than the image ({cols}x{rows} px): check the pixel spacing and needle radius"
+            )
+        if self._start is None:
+            self._pred = np.asarray(find_needle(frame, self.needle_radius_m, self.spacing), dtype=float)
+        else:
+            self._pred = _check_start(self._start, (rows, cols)).astype(float)
+        self._shape = (rows, cols)
+
+    def update(self, frame) -> TrackPoint:
+        """Track the needle in the next frame (a (rows, cols) real array, the same size every time)."""
+        arr = np.asarray(frame)
+        if arr.ndim != 2:
+            raise ValueError(f"frame must be 2-D (rows, cols) (got shape {arr.shape})")
+        if self._shape is None:
+            return self._update(_validate_frames(arr)[0])
+        if arr.shape != self._shape:
+            raise ValueError(f"frame must have shape {self._shape} like the first one (got {arr.shape})")
+        return self._update(_check_frame(arr))
+
+    def _update(self, frame: np.ndarray) -> TrackPoint:
+        """One frame (validated) through steps 1-5 of the module docstring."""
+        if self._shape is None:
+            self._first(frame)
+        st, r_px, missed = self.settings, self._r_px, self.missed
+        grow = st.reacquire_growth**missed
+        gate = self._jump + missed * st.max_speed_radii * float(np.mean(r_px))
+        search = np.minimum(np.maximum(np.round(self._half * grow), math.ceil(gate)), self._max_half).astype(int)
+        window = _window(self._shape, self._pred, search)
+        best, best_score = None, -1.0
+        for c in _candidates(frame, window, r_px, st, self._box):
+            d = math.hypot(c.x - self._pred[0], c.y - self._pred[1])
+            if d > gate:
+                continue
+            score = _score(c, d, gate, self._ref, self._ref_tail, self._template, missed == 0)
+            if score > best_score:
+                best, best_score = c, score
+        needed = st.min_confidence if missed == 0 else st.reacquire_confidence
+        if best is None or best_score < needed:
+            self.missed += 1
+            return TrackPoint(math.nan, math.nan, False, min(max(best_score, 0.0), 1.0), window)
+        self._pred = np.array([best.x, best.y])
+        self.missed = 0
+        rate = st.template_rate
+        if self._ref is None:
+            self._ref, self._ref_tail, self._template = best.contrast, best.tail, best.patch
+        elif best_score >= UPDATE_CONFIDENCE:
+            self._ref = (1 - rate) * self._ref + rate * best.contrast
+            self._ref_tail = (1 - rate) * self._ref_tail + rate * best.tail
+            if best.patch is not None:
+                self._template = best.patch if self._template is None else (1 - rate) * self._template + rate * best.patch
+        return TrackPoint(best.x, best.y + r_px[1], True, min(best_score, 1.0), window)
+
+
+def _check_frame(arr: np.ndarray) -> np.ndarray:
+    """A 2-D frame of the first frame's size: real and finite (the cheap part of :func:`_validate_frames`)."""
+    if not np.issubdtype(arr.dtype, np.number) or np.issubdtype(arr.dtype, np.complexfloating):
+        raise ValueError(f"frames must be real numbers (got dtype {arr.dtype})")
+    if np.issubdtype(arr.dtype, np.floating) and not np.isfinite(arr).all():
+        raise ValueError("frames must be finite (NaN or inf pixels found)")
+    return arr
+
+
 def track(
     frames,
     pixel_spacing_m,
@@ -497,7 +511,7 @@ def track(
     axis_m=None,
     settings: TrackerSettings = TrackerSettings(),
 ) -> Track:
-    """Track the needle's cross-section through transverse ultrasound frames.
+    """Track the needle's cross-section through transverse ultrasound frames (a loop over :class:`Tracker`).
 
     Parameters
     ----------
@@ -529,19 +543,11 @@ def track(
         the image, or no needle found in the first frame for automatic start.
     """
     arr = _validate_frames(frames)
-    n, rows, cols = arr.shape
+    n = arr.shape[0]
     spacing = _spacing_pair(pixel_spacing_m)
-    check_in_range("needle_radius_m", needle_radius_m, 0.0, 0.01, "m")
     origin = np.asarray(origin_m, dtype=float)
     if origin.shape != (2,) or not np.all(np.isfinite(origin)):
         raise ValueError(f"origin_m must be (x, y) finite (got {origin_m!r})")
-    r_px = needle_radius_m / spacing
-    half = roi_half_size_px(needle_radius_m, spacing, settings.roi_radii)
-    if 2 * half[0] + 1 > cols or 2 * half[1] + 1 > rows:
-        raise ValueError(
-            f"ROI of {settings.roi_radii:g} needle radii ({2 * half[0] + 1}x{2 * half[1] + 1} px) "
-            f"is larger than the image ({cols}x{rows} px): check the pixel spacing and needle radius"
-        )
     if start_px is not None and start_m is not None:
         raise ValueError("give start_px or start_m, not both")
     if start_m is not None:
@@ -549,62 +555,11 @@ def track(
         if sm.shape != (2,):
             raise ValueError(f"start_m must be (x, y) (got {start_m!r})")
         start_px = (sm - origin) / spacing
-    if start_px is None:
-        start = np.asarray(find_needle(arr[0], needle_radius_m, spacing))
-    else:
-        start = _check_start(start_px, (rows, cols))
-
-    box = _template_box(r_px)
-    jump = settings.max_jump_radii * float(np.mean(r_px))
-    max_half = np.maximum(np.round(settings.max_search_radii * r_px), half).astype(int)
-    x_px = np.full(n, np.nan)
-    y_px = np.full(n, np.nan)
-    found = np.zeros(n, dtype=bool)
-    conf = np.zeros(n)
-    rois = np.zeros((n, 4), dtype=int)
-
-    pred = start.astype(float)  # predicted top-echo position, px
-    template: np.ndarray | None = None
-    ref: float | None = None
-    ref_tail: float | None = None
-    missed = 0
-    for j in range(n):
-        frame = arr[j]
-        grow = settings.reacquire_growth**missed
-        gate = jump + missed * settings.max_speed_radii * float(np.mean(r_px))
-        search = np.minimum(np.maximum(np.round(half * grow), math.ceil(gate)), max_half).astype(int)
-        window = _window((rows, cols), pred, search)
-        rois[j] = window
-        cands = _candidates(frame, window, r_px, settings, box)
-        best, best_score = None, -1.0
-        for c in cands:
-            d = math.hypot(c.x - pred[0], c.y - pred[1])
-            if d > gate:
-                continue
-            score = _score(c, d, gate, ref, ref_tail, template, missed == 0)
-            if score > best_score:
-                best, best_score = c, score
-        needed = settings.min_confidence if missed == 0 else settings.reacquire_confidence
-        if best is not None and best_score >= needed:
-            found[j] = True
-            conf[j] = best_score
-            x_px[j] = best.x
-            y_px[j] = best.y + r_px[1]
-            pred = np.array([best.x, best.y])
-            missed = 0
-            rate = settings.template_rate
-            if ref is None:
-                ref, ref_tail = best.contrast, best.tail
-                template = best.patch
-            elif best_score >= UPDATE_CONFIDENCE:
-                ref = (1 - rate) * ref + rate * best.contrast
-                ref_tail = (1 - rate) * ref_tail + rate * best.tail
-                if best.patch is not None:
-                    template = best.patch if template is None else (1 - rate) * template + rate * best.patch
-        else:
-            conf[j] = max(best_score, 0.0)
-            missed += 1
-
+    tracker = Tracker(spacing, needle_radius_m, start_px=start_px, settings=settings)
+    points = [tracker._update(arr[j]) for j in range(n)]
+    x_px = np.array([p.x_px for p in points])
+    y_px = np.array([p.y_px for p in points])
+    found = np.array([p.found for p in points], dtype=bool)
     if axis_m is None:
         idx = np.flatnonzero(found)[: settings.axis_frames]
         if idx.size:
@@ -621,8 +576,8 @@ def track(
         x_px=x_px,
         y_px=y_px,
         found=found,
-        confidence=np.clip(conf, 0.0, 1.0),
-        roi_px=rois,
+        confidence=np.array([p.confidence for p in points]),
+        roi_px=np.array([p.roi_px for p in points], dtype=int).reshape(n, 4),
         axis_m=axis,
         pixel_spacing_m=spacing,
         origin_m=origin,

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyigtl
 
-from ..imaging.transverse import find_needle, track
+from ..imaging.transverse import Tracker
 from ..model.identification import Identification, identify, identify_fixed_plane, reachable_deflection
 from .config import LiveConfig
 
@@ -75,6 +75,9 @@ class FrameResult:
         Tracker confidence in [0, 1].
     tracked_deflection : float
         Deflection read from the frame, m (NaN when not found).
+    tracked_px : (float, float)
+        Tracked centre of the cross-section, pixels (column, row); NaN when
+        the tracker found nothing (also set when found below ``min_confidence``).
     reason : str
         Why the frame was held ("" when it was not).
     status : dict
@@ -91,6 +94,7 @@ class FrameResult:
     confidence: float
     tracked_deflection: float
     reason: str
+    tracked_px: tuple = (math.nan, math.nan)
     status: dict = field(default_factory=dict)
     messages: tuple = ()
 
@@ -108,8 +112,8 @@ class GuidanceCore:
         self.stats = {"frames_processed": 0, "frames_held": 0, "frames_waiting": 0, "refits": 0, "refit_failures": 0}
         self._est = _Estimate()
         self._axis_px = None if config.axis_px is None else np.asarray(config.axis_px, dtype=float)
-        self._echo_px = None if config.start_px is None else np.asarray(config.start_px, dtype=float)
-        self._echo_confirmed = False  # the tracker has confidently found the needle at least once
+        self._tracker: Tracker | None = None
+        self._confirmed = False  # the tracker has confidently found the needle at least once
         self._bins: dict[int, list] = {}
         self.n_frames = 0
 
@@ -150,7 +154,7 @@ class GuidanceCore:
         cfg, est = self.config, self._est
         self.n_frames += 1
         reason, waiting = "", False
-        defl_meas, conf, found = math.nan, 0.0, False
+        defl_meas, conf, found, pos = math.nan, 0.0, False, None
         M = np.asarray(matrix_mm, dtype=float)
         img = np.asarray(image)
         frame = img if img.ndim == 2 else (img.reshape(img.shape[-2:]) if img.ndim == 3 and img.shape[0] == 1 else None)
@@ -186,7 +190,8 @@ class GuidanceCore:
         else:
             self.stats["frames_held"] += 1
         self.stats["frames_processed"] += 1
-        return self._result(timestamp, depth, found, waiting, conf, defl_meas, reason, force, extra_status)
+        px = (math.nan, math.nan) if pos is None else (float(pos[0]), float(pos[1]))
+        return self._result(timestamp, depth, found, waiting, conf, defl_meas, reason, force, extra_status, px)
 
     def held_frame(self, timestamp: float, reason: str, extra_status: dict | None = None) -> FrameResult:
         """The answer to a frame that could not be used at all (e.g. undecodable): the estimate held."""
@@ -226,23 +231,29 @@ class GuidanceCore:
 
     # ------------------------------------------------------------ tracking and prediction
     def _track(self, frame: np.ndarray, spacing) -> tuple[np.ndarray | None, float]:
-        """Track one frame from the last echo position: (centre px (x, y), confidence)."""
-        cfg = self.config
-        if self._echo_px is None:
-            self._echo_px = np.asarray(find_needle(frame, cfg.needle_radius, spacing), dtype=float)
-        tr = track(frame[None], spacing, cfg.needle_radius, start_px=self._echo_px,
-                   axis_m=(0.0, 0.0), settings=cfg.tracker)
-        conf = float(tr.confidence[0])
-        confident = bool(tr.found[0]) and conf >= cfg.min_confidence
-        if not confident and not self._echo_confirmed and cfg.start_px is None:
-            self._echo_px = None  # never seen the needle yet (e.g. a fixed probe at the crossing): search again
-        if not tr.found[0]:
-            return None, conf
-        pos = np.array([tr.x_px[0], tr.y_px[0]])
+        """Track one frame with the streaming tracker: (centre px (x, y), confidence).
+
+        One :class:`~needlebend.imaging.transverse.Tracker` serves every frame,
+        so its reference, template, jump gate and missed-frame state carry
+        over as in the batch :func:`~needlebend.imaging.transverse.track`. It
+        is started anew when the frame size or spacing changes, and, until the
+        needle has been confidently found once (and no ``start_px`` is given),
+        after every frame without it (e.g. a fixed probe before the crossing):
+        the next frame is searched whole again.
+        """
+        cfg, tr = self.config, self._tracker
+        if tr is not None and (tr.shape != frame.shape or not np.allclose(tr.spacing, spacing)):
+            log.info("frame size or spacing changed: the tracker starts again")
+            tr = None
+        if tr is None:
+            tr = self._tracker = Tracker(spacing, cfg.needle_radius, start_px=cfg.start_px, settings=cfg.tracker)
+        p = tr.update(frame)
+        confident = p.found and p.confidence >= cfg.min_confidence
         if confident:
-            self._echo_px = pos - np.array([0.0, cfg.needle_radius / spacing[1]])
-            self._echo_confirmed = True
-        return pos, conf
+            self._confirmed = True
+        elif not self._confirmed and cfg.start_px is None:
+            self._tracker = None  # never seen the needle yet: search the next frame whole again
+        return (np.array([p.x_px, p.y_px]) if p.found else None), p.confidence
 
     def _predict(self, M: np.ndarray, spacing, depth: float, defl_meas: float):
         """(tip deflection m, tip RAS mm, path RAS mm or None) from the current fit."""
@@ -262,13 +273,13 @@ class GuidanceCore:
         normal = cfg.insertion_sign * normal / np.linalg.norm(normal)
         plane = depth if cfg.probe == "follow" else cfg.probe_depth  # depth of the image plane
 
-        def ras(v, d):
-            p = self._axis_px.astype(float).copy()
-            p[k] += cfg.bend_sign * v / spacing[k]
-            return (M @ np.array([p[0], p[1], 0.0, 1.0]))[:3] + (d - plane) * 1e3 * normal
+        def ras(v, d):  # (n,) deflections at (n,) depths -> (n, 3) RAS mm
+            px = np.tile(self._axis_px.astype(float), (len(v), 1))
+            px[:, k] += cfg.bend_sign * np.asarray(v, dtype=float) / spacing[k]
+            return px @ M[:3, :2].T + M[:3, 3] + np.outer(np.asarray(d, dtype=float) - plane, 1e3 * normal)
 
-        tip_ras = ras(tip, depth)
-        path_ras = None if grid is None else np.array([ras(v, d) for v, d in zip(path, grid)])
+        tip_ras = ras([tip], [depth])[0]
+        path_ras = None if grid is None else ras(path, grid)
         return tip, tip_ras, path_ras
 
     # ------------------------------------------------------------ identification
@@ -346,14 +357,15 @@ class GuidanceCore:
         est.final_interval = (float(lo), float(hi))
 
     # ------------------------------------------------------------ estimate -> messages
-    def _result(self, ts, depth, found, waiting, conf, defl, reason, force, extra_status) -> FrameResult:
+    def _result(self, ts, depth, found, waiting, conf, defl, reason, force, extra_status,
+                px=(math.nan, math.nan)) -> FrameResult:
         held = not found
         vs = self._virtual_sensor(force)
         status = self.status(held=held, reason=reason, confidence=conf, waiting=waiting, virtual_sensor=vs)
         if extra_status:
             status.update(extra_status)
         return FrameResult(timestamp=ts, depth=depth, found=found, held=held, waiting=waiting, confidence=conf,
-                           tracked_deflection=defl, reason=reason, status=status,
+                           tracked_deflection=defl, reason=reason, tracked_px=px, status=status,
                            messages=tuple(self.messages(status, ts, virtual_sensor=vs)))
 
     def status(self, *, held: bool, reason: str, confidence: float, waiting: bool = False,
