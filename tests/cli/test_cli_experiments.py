@@ -113,6 +113,7 @@ def test_evaluate_writes_the_report_and_records_settings(app, simulated, tmp_pat
         (["--sweep-mm", "140:30:5"], "--sweep-mm needs 0 < START <= STOP"),
         (["--tip-load-n", "-1"], "--tip-load-n must be in (0, 1000] N"),
         (["--n-links", "1"], "--n-links must be in [2, 100000]"),
+        (["--sweep-mm", "30:140:1e-9"], "--sweep-mm STEP must be in [0.11011, inf) mm for 30:140, at most 1000 sampled depths"),
     ],
 )
 def test_evaluate_bad_options(app, simulated, tmp_path, extra, text):
@@ -142,3 +143,27 @@ def test_main_entry_point_prints_one_line_error(simulated, tmp_path, capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["error: --insertions must be in [1, 1000] (got 0)"]
+
+
+def test_output_folder_is_never_the_input_dataset_or_inside_it(app, simulated, tmp_path):
+    """Issue 12 item 23: evaluate D --out D --force, --out D/sub, --out '' are refused and D is unchanged."""
+    import os
+
+    out, _ = simulated
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    for target in (str(out), str(out / "report"), os.path.relpath(out)):
+        _fails(app, ["evaluate", str(out), "--out", target, "--force"], "must not be the input dataset")
+    _fails(app, ["evaluate", str(out), "--out", ""], "--out must be a folder path (got '')")
+    _fails(app, ["simulate", "--preset", "gelatin", "--out", ""], "--out must be a folder path (got '')")
+    _fails(app, ["demo-chain", "--dataset", " ", "--plot", str(tmp_path / "p.png")], "--dataset must be a folder path")
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
+
+
+def test_check_and_evaluate_refuse_deeply_nested_metadata(app, tmp_path):
+    """Issue 12 item 19: a metadata.json nested 100 000 levels deep is one line with exit 2, not a RecursionError."""
+    d = tmp_path / "deep"
+    d.mkdir()
+    (d / "metadata.json").write_text("[" * 100_000 + "]" * 100_000)
+    for args in (["check", str(d)], ["evaluate", str(d), "--out", str(tmp_path / "r")]):
+        res = _fails(app, args, "metadata.json: is nested too deeply")
+        assert "Traceback" not in res.output and res.exception is None or isinstance(res.exception, SystemExit)

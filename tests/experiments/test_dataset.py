@@ -243,15 +243,24 @@ def test_image_paths_must_exist_inside_the_folder(tmp_path):
     cols["us_image"] = ["images/01/f0.png", None, "images/01/f2.png"]
     root = tmp_path / "e"
     (root / "images" / "01").mkdir(parents=True)
-    (root / "images" / "01" / "f0.png").write_bytes(b"\x89PNG")
+    _png(root / "images" / "01" / "f0.png")
     with pytest.raises(dataset.DatasetError) as exc:
         dataset.write(root, META, [dataset.InsertionTable("01", cols)], force=True)
     p = exc.value.problems[0]
     assert (p.row, p.column) == (4, "us_image") and "does not exist" in p.message
-    (root / "images" / "01" / "f2.png").write_bytes(b"\x89PNG")
+    (root / "images" / "01" / "f2.png").write_bytes(b"\x89PNG")  # a truncated PNG: found, not readable
+    p = _one(root)
+    assert (p.row, p.column) == (4, "us_image") and "cannot be read (images/01/f2.png)" in p.message, p.message
+    _png(root / "images" / "01" / "f2.png")
     d = dataset.load(root)
     assert d.insertions[0].images["us_image"][1] is None
     assert d.insertions[0].images["us_image"][2] == root / "images/01/f2.png"
+
+
+def _png(path):
+    import imageio.v3 as iio
+
+    iio.imwrite(path, np.zeros((8, 10), dtype=np.uint8), extension=".png")
 
 
 def _sequence_dataset(root, cells, n_frames=3, meta=None):
@@ -371,3 +380,42 @@ def test_lab_csv_conversion_example(tmp_path):
     assert ins.moment_x[-1] == pytest.approx(1.4e-3 / 1.0 * 0 + (1.4 + 1.0) / 2 * 1e-3)
     assert ins.tip_deflection[-1] == pytest.approx(0.0002 * 140**2 * 2 * 1e-3, rel=1e-3)
     assert d.sensor_offset == pytest.approx(0.012)
+
+
+# ---------------------------------------------------------------------- files that look valid and are not
+def test_truncated_frame_file_is_a_problem(tmp_path):
+    """A PLUS metafile cut short: every frame reference to it parses, the pixel block does not (issue 12 item 21)."""
+    root = _sequence_dataset(tmp_path / "e", ["images/01/us_image.mha#0", None, "images/01/us_image.mha#2"])
+    f = root / "images" / "01" / "us_image.mha"
+    f.write_bytes(f.read_bytes()[:-100])
+    probs = dataset.validate(root)
+    assert len(probs) == 1, probs  # said once per file, at its first reference
+    p = probs[0]
+    assert (p.file, p.row, p.column) == ("insertions/01.csv", 2, "us_image")
+    assert "cannot be read (images/01/us_image.mha)" in p.message and str(root) not in p.message, p.message
+    with pytest.raises(dataset.DatasetError, match="cannot be read"):
+        dataset.load(root)
+
+
+def test_element_data_file_outside_the_dataset_is_a_problem(tmp_path):
+    """An .mhd header inside the dataset whose ElementDataFile climbs out of it (issue 12 item 21)."""
+    root = _sequence_dataset(tmp_path / "e", ["images/01/us_image.mha#0", None, None])
+    pixels = np.zeros((3, 20, 24), dtype=np.uint8)
+    (tmp_path / "outside.raw").write_bytes(pixels.tobytes())
+    header = ("ObjectType = Image\nNDims = 3\nDimSize = 24 20 3\nElementSpacing = 0.1 0.1 1\n"
+              "ElementType = MET_UCHAR\nElementDataFile = ../../../outside.raw\n")
+    (root / "images" / "01" / "us_image.mhd").write_text(header)
+    _edit_table(root, "insertions/01.csv", lambda lines: [lines[0]] + [ln.replace("us_image.mha", "us_image.mhd") for ln in lines[1:]])
+    p = _one(root)
+    assert (p.column, p.row) == ("us_image", 2) and "cannot be read (images/01/us_image.mhd)" in p.message, p.message
+
+
+def test_deeply_nested_metadata_is_one_problem(good):
+    """JSON nested 100 000 levels deep: one problem, no RecursionError (issue 12 item 19)."""
+    (good / "metadata.json").write_text("[" * 100_000 + "]" * 100_000)
+    probs = dataset.validate(good)
+    assert len(probs) == 1 and probs[0].file == "metadata.json" and "nested too deeply" in probs[0].message
+    # 5 000 levels: parses (json's C parser), but a recursive schema validator would overflow
+    (good / "metadata.json").write_text('{"a": ' * 5000 + "null" + "}" * 5000)
+    probs = dataset.validate(good)
+    assert len(probs) >= 1 and all(p.file == "metadata.json" for p in probs)

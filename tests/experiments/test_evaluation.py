@@ -218,7 +218,9 @@ def test_measurement_errors_count_only_frames_with_an_image(tmp_path):
     """With an images block naming the column, the frames expected are those with an image."""
     d = np.arange(0.0, 4.0)
     (tmp_path / "e" / "images").mkdir(parents=True)
-    (tmp_path / "e" / "images" / "f.png").write_bytes(b"\x89PNG")
+    import imageio.v3 as iio
+
+    iio.imwrite(tmp_path / "e" / "images" / "f.png", np.zeros((8, 10), dtype=np.uint8), extension=".png")
     cols = {"depth_mm": d, "tip_deflection_mm": [np.nan, 1.1, np.nan, np.nan], "true_tip_deflection_mm": [0.0, 1.0, 2.0, 3.0],
             "us_image": [None, "images/f.png", "images/f.png", None]}
     meta = dict(META, images={"us_image": {"kind": "transverse", "probe": "follow", "pixel_spacing_mm": [0.1, 0.1],
@@ -227,3 +229,72 @@ def test_measurement_errors_count_only_frames_with_an_image(tmp_path):
     (row,) = measurement_errors(dataset.load(root))
     assert (row.source, row.expected, row.measured) == ("us_image", 2, 1)
     assert row.median == pytest.approx(0.1e-3)
+
+
+# ---------------------------------------------------------------------- the report's tables, read back by parsers
+class _Tables:
+    """Tables (header cells, body rows of cells) and headings of an HTML page, by html.parser."""
+
+    def __init__(self, text):
+        from html.parser import HTMLParser
+
+        self.tables, self.headings = [], []
+        outer = self
+
+        class P(HTMLParser):
+            cell = None
+            heading = None
+
+            def handle_starttag(self, tag, attrs):
+                if tag == "table":
+                    outer.tables.append({"head": [], "rows": []})
+                elif tag == "tr":
+                    outer.tables[-1]["rows"].append([])
+                elif tag in ("td", "th"):
+                    self.cell = ""
+                elif tag in ("h1", "h2"):
+                    self.heading = ""
+
+            def handle_endtag(self, tag):
+                if tag in ("td", "th"):
+                    outer.tables[-1]["rows"][-1].append(self.cell.strip())
+                    self.cell = None
+                elif tag in ("h1", "h2"):
+                    outer.headings.append(self.heading)
+                    self.heading = None
+
+            def handle_data(self, data):
+                if self.cell is not None:
+                    self.cell += data
+                if self.heading is not None:
+                    self.heading += data
+
+        P().feed(text)
+        for t in self.tables:
+            t["head"], t["rows"] = t["rows"][0], t["rows"][1:]
+
+
+def test_report_tables_parse_with_one_cell_per_header_cell(gelatin, tmp_path):
+    """Issue 12 item 17: '|' inside a header cell, Table I's header, **bold** in a heading, the settings block."""
+    from markdown_it import MarkdownIt
+
+    _, ev = gelatin
+    out = write_report(ev, tmp_path / "rep", command="needlebend evaluate 'a|b' --out rep")
+    page = _Tables((out / "report.html").read_text())
+    assert len(page.tables) == 8  # measured, Fig. 11, Fig. 12 and its thresholds, Table II, §VII, Table I, side by side
+    for t in page.tables:
+        assert t["rows"], t["head"]
+        for r in t["rows"]:
+            assert len(r) == len(t["head"]), (t["head"], r)
+    heads = [t["head"] for t in page.tables]
+    assert any("median |e| (mm)" in h for h in heads) and any("|δ̄| (mm)" in h for h in heads)
+    (table1,) = [t for t in page.tables if "|δ̄| (mm)" in t["head"]]
+    assert table1["head"] == ["model", "depth (mm)", "MAE (mm)", "|δ̄| (mm)", "σ/√n (mm)", "n"]
+    assert [r[0] for r in table1["rows"]] == ["1", "2", "3"] * 2
+    assert not any("**" in h for h in page.headings)
+    html_text = (out / "report.html").read_text()
+    assert "white-space:pre-wrap" in html_text and "<strong>" in html_text
+    # the Markdown itself is read the same way by an independent GFM table parser (markdown-it-py tokens)
+    tokens = MarkdownIt("commonmark").enable("table").parse((out / "report.md").read_text())
+    n_tables = sum(t.type == "table_open" for t in tokens)
+    assert n_tables == len(page.tables)

@@ -17,7 +17,8 @@ from click.testing import CliRunner
 from needlebend.experiments import dataset
 from needlebend.experiments.chain import image_chain
 from needlebend.experiments.evaluation import EvaluationSettings, evaluate
-from needlebend.experiments.simulate import CameraView, ImageMeasurement, _arc_curvature, frame_reference, simulate_experiment
+from needlebend.experiments.image_measurement import CameraView, ImageMeasurement, _arc_curvature, frame_reference
+from needlebend.experiments.simulate import simulate_experiment
 from needlebend.imaging.io import read_sequence
 from needlebend.experiments.presets import PRESETS
 from needlebend.imaging.transverse import track

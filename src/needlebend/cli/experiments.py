@@ -37,8 +37,16 @@ def _progress(console: Console, label: str):
     return Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console)
 
 
-def _out_folder(path: str, force: bool, flag: str = "--out") -> Path:
+def _out_folder(path: str, force: bool, flag: str = "--out", inputs=()) -> Path:
+    """The output folder, checked before any work: a path, not a file, not one of ``inputs`` or inside one,
+    empty unless ``force``; created here."""
+    if not path.strip():
+        raise click.UsageError(f"{flag} must be a folder path (got {path!r})")
     out = Path(path)
+    for src in inputs:
+        there, it = Path(src).resolve(), out.resolve()
+        if it == there or there in it.parents:
+            raise click.UsageError(f"{flag} {path!r} must not be the input dataset {str(src)!r} or a folder inside it")
     if out.exists() and not out.is_dir():
         raise click.UsageError(f"{flag} {path!r} exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not force:
@@ -128,7 +136,7 @@ def check_cmd(dataset):
 @click.option("--force", is_flag=True, help="Replace the report in a non-empty --out folder.")
 def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n, n_links, scheme, force):
     """Run the papers' evaluation protocol and write a Markdown + HTML report."""
-    from ..experiments.evaluation import EvaluationSettings, evaluate
+    from ..experiments.evaluation import MAX_SWEEP_DEPTHS, EvaluationSettings, evaluate
     from ..experiments.report import write_report
 
     try:
@@ -145,13 +153,16 @@ def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n
         raise click.UsageError(f"--sweep-mm must be START:STOP:STEP in mm, e.g. 30:140:5 (got {sweep_mm!r})") from None
     if not (all(math.isfinite(v) for v in (a, b, c)) and 0 < a <= b <= length_mm and c > 0):
         raise click.UsageError(f"--sweep-mm needs 0 < START <= STOP <= {length_mm:g} mm and STEP > 0 (got {sweep_mm!r})")
+    if (b - a) / c + 1 > MAX_SWEEP_DEPTHS:
+        raise click.UsageError(f"--sweep-mm STEP must be in [{(b - a) / (MAX_SWEEP_DEPTHS - 1):g}, inf) mm for {a:g}:{b:g}, "
+                               f"at most {MAX_SWEEP_DEPTHS} sampled depths (got {c:g})")
     if tip_load_n is not None and not (math.isfinite(tip_load_n) and 0 < tip_load_n <= 1000):
         raise click.UsageError(f"--tip-load-n must be in (0, 1000] N (got {tip_load_n:g})")
     if not 2 <= n_links <= 100_000:
         raise click.UsageError(f"--n-links must be in [2, 100000] (got {n_links})")
     if reference == "truth" and any(ins.true_tip_deflection is None for ins in d.insertions):
         raise click.UsageError("--reference truth needs the column true_tip_deflection_mm in every insertion table")
-    folder = _out_folder(out, force)
+    folder = _out_folder(out, force, inputs=(dataset,))
     st = EvaluationSettings(sampled_depth=sampled_depth_mm * 1e-3, sweep_start=a * 1e-3, sweep_stop=b * 1e-3, sweep_step=c * 1e-3,
                             n_links=n_links, scheme=scheme, reference=reference, tip_load=tip_load_n)
     console = Console(stderr=True)

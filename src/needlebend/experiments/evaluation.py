@@ -97,6 +97,7 @@ from .measurement import measurement_errors
 from .metrics import PathErrors, errors_of_path, min_depth_below, summarize, table_one
 
 __all__ = [
+    "MAX_SWEEP_DEPTHS",
     "COMPARISON_METHODS",
     "ComparisonRow",
     "Evaluation",
@@ -114,6 +115,10 @@ __all__ = [
     "evaluate",
     "reference_of",
 ]
+
+
+#: At most this many sampled depths in Fig. 12's sweep (each costs one pattern search per insertion).
+MAX_SWEEP_DEPTHS = 1000
 
 
 @dataclass(frozen=True)
@@ -170,6 +175,11 @@ class EvaluationSettings:
                 raise ValueError(f"{name} must be > 0 m (got {v!r})")
         if self.sweep_stop < self.sweep_start:
             raise ValueError(f"sweep_stop must be >= sweep_start (got {self.sweep_stop:g} < {self.sweep_start:g})")
+        n = (self.sweep_stop - self.sweep_start) / self.sweep_step + 1
+        if n > MAX_SWEEP_DEPTHS:
+            least = (self.sweep_stop - self.sweep_start) / (MAX_SWEEP_DEPTHS - 1)
+            raise ValueError(f"sweep_step must be >= {least:g} m for this sweep, at most {MAX_SWEEP_DEPTHS} sampled depths "
+                             f"(got {self.sweep_step:g})")
         if self.smoothing_window < 1 or (self.smoothing_window > 1 and self.smoothing_window % 2 == 0):
             raise ValueError(f"smoothing_window must be 1 or an odd integer >= 3 (got {self.smoothing_window!r})")
 
