@@ -269,3 +269,33 @@ def test_a_weakly_determined_tip_load_is_called_so():
     assert sd > 0.1
     assert "poorly determined: Q" in r.details.verdict
     assert abs(math.log(r.tip_load / 4.0)) < 3 * sd  # the truth within 3 SD of the fitted value
+
+
+def test_fixed_plane_observations_agree_with_identify_fixed_plane():
+    """An independent implementation: today's identify_fixed_plane on (insertion depth, shaft offset) pairs."""
+    from needlebend.model.identification import identify_fixed_plane, shaft_at_plane
+
+    plane, depths = 0.05, np.array([0.05, 0.07, 0.09, 0.11, 0.13])
+    offsets = shaft_at_plane(MODEL, 1.47, 600.0, 1.8, depths, plane)
+    old = identify_fixed_plane(MODEL, 1.47, plane, list(zip(depths, offsets)))
+    obs = tracked_observations(depths, offsets, plane_depth=plane)
+    assert [o.kind for o in obs] == ["plane"] * 5
+    new = fit_observations(MODEL, obs, tip_load=1.47)
+    for r in (old, new):
+        assert r.k0 == pytest.approx(600.0, rel=1e-5)
+        assert r.k1 == pytest.approx(1.8, abs=1e-6)
+
+
+def test_interval_on_the_load_bound_is_computed():
+    """Shapes that a huge Q with a huge k0 fit as well (k1 near 0): Q ends on its bound, the interval still comes."""
+    rng = np.random.default_rng(0)
+    obs = []
+    for d in DEPTHS:
+        a, v = _model_shape(d, q=1.5, k0=50.0, k1=0.2)
+        obs.append(Observation.shape(d, a, v + rng.normal(0.0, 20e-6, a.size), 20e-6))
+    r = fit_observations(MODEL, ObservationSet(tuple(obs)), k1=0.2)
+    lo, hi = r.tip_path_interval([0.1, 0.14], None)
+    path = r.tip_path([0.1, 0.14])
+    assert np.all(lo <= path) and np.all(path <= hi)
+    if r.details.at_bound:
+        assert not r.converged and "at the bound of its range: Q" in r.details.verdict

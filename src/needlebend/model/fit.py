@@ -482,5 +482,7 @@ def _path_gradient(result: Identification, details: FitDetails, d: np.ndarray) -
         up, down = x.copy(), x.copy()
         up[i] += h
         down[i] -= h
-        cols.append((path(up) - path(down)) / (2.0 * h))
+        if name == "log_tip_load" and up[i] > math.log(model.max_tip_load):  # on the load bound: one-sided
+            up[i] = x[i]
+        cols.append((path(up) - path(down)) / (up[i] - down[i]))
     return np.column_stack(cols)
