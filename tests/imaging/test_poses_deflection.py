@@ -123,3 +123,67 @@ def test_track_deflection_signs_and_plane():
     assert np.nanmax(np.abs(td.out_of_plane)) < 5e-5
     flipped = track_deflection(v, toward=-n)
     np.testing.assert_allclose(flipped.deflection, -td.deflection)
+
+
+# ---------------------------------------------------------------------- tracked frames: sequence -> CSV -> fit
+def test_plus_sequence_to_tracked_csv_to_tip_load(tmp_path):
+    """Frames of an insertion simulated by the lumped model, PLUS poses, tracked, written, read, fitted: Q back."""
+    from needlebend import LumpedModel
+    from needlebend.imaging.frames import tracked_frames
+    from needlebend.imaging.synthetic import TransverseScene, transverse_sequence
+    from needlebend.imaging.transverse import track
+    from needlebend.model.fit import fit_observations
+    from needlebend.model.observation_files import read_tracked
+
+    model = LumpedModel(NEEDLE)
+    depths = np.linspace(0.0, 0.12, 25)
+    tip = model.tip_deflection(depths, 2.0, 800.0, 1.5)
+    h = 0.1e-3
+    scene = TransverseScene(shape_px=(160, 220), pixel_spacing_m=h)
+    frames = transverse_sequence(scene, np.column_stack([6e-3 + tip, np.full(25, 6e-3)]), 0).frames
+    poses = _poses(depths, np.random.default_rng(3), noise_mm=0.01, hub_mm=(0, 0, 0))  # a stage encoder, not an optical tracker
+    seq = read_sequence(write_plus_metafile(tmp_path / "ins.mha", ImageSequence(
+        frames, spacing_m=(h, h), timestamps_s=np.arange(25) * 0.1, transforms_mm={"NeedleToReference": poses})))
+    tr = track(seq.frames, seq.spacing_m, 0.635e-3)
+    tf = tracked_frames(seq, tr)
+    assert tf.depth_from == "NeedleToReference" and tf.depth_note == ""
+    assert np.max(np.abs(tf.depth_m - depths)) < 0.1e-3
+    assert np.nanmax(np.abs(tf.deflection_m - tip)) < 0.15e-3  # 1.5 px
+    csv_path = tmp_path / "tracked.csv"
+    csv_path.write_text(tf.to_csv())
+    obs = read_tracked(csv_path, sd=50e-6)  # the tracker's error: about half a pixel
+    r = fit_observations(model, obs, k1=1.5)
+    # the tracker's sub-pixel error is partly systematic (not the independent noise the SD assumes): 7 % here
+    assert abs(r.tip_load / 2.0 - 1.0) < 0.10
+    assert r.details.parameter_sd["tip_load"] < 0.05
+    one = read_tracked(csv_path, use_depth=0.06)
+    with pytest.raises(ValueError, match="fitting the tip load needs observations at two or more depths"):
+        fit_observations(model, one, k1=1.5)
+
+
+def test_tracked_frames_without_transforms_say_why():
+    from needlebend.imaging.frames import tracked_frames
+    from needlebend.imaging.transverse import Track
+
+    seq = ImageSequence(np.zeros((3, 16, 16), np.uint8))
+    tr = Track(x_m=np.zeros(3), y_m=np.zeros(3), x_px=np.zeros(3), y_px=np.zeros(3), found=np.ones(3, bool),
+               confidence=np.ones(3), roi_px=np.zeros((3, 4), int), axis_m=np.zeros(2), pixel_spacing_m=(1e-4, 1e-4),
+               origin_m=(0.0, 0.0))
+    tf = tracked_frames(seq, tr)
+    assert np.all(np.isnan(tf.depth_m)) and tf.depth_note == "no depth: the file has no per-frame transforms"
+    with pytest.raises(ValueError, match="transform 'NeedleToReference' is not in the file; the file has: none"):
+        tracked_frames(seq, tr, transform="NeedleToReference")
+
+
+def test_axis_from_a_reference_frame_of_the_straight_needle():
+    from needlebend.imaging.deflection import axis_from_segmentation
+
+    h = 0.2e-3
+    straight = LongitudinalScene(shape_px=(300, 400), pixel_spacing_m=h, entry_px=(40.0, 120.0), heading_deg=3.0,
+                                 curvature_per_m=0.0, inserted_length_m=0.05, noise=0.02)
+    img, _ = longitudinal_image(straight, 1)
+    ref = segment(img, h, entry_px=straight.entry_px, inserted_length_m=0.05, polarity="dark")
+    fit = axis_from_segmentation(ref, h)
+    angle = math.degrees(math.atan2(fit.axis.direction[1], fit.axis.direction[0]))
+    assert angle == pytest.approx(3.0, abs=0.1)
+    assert fit.residual_rms < 0.05e-3

@@ -27,10 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model.axis import AxisFit, fit_axis
 from ..model.observations import ReferenceAxis
 from ..model.shapes import to_bending_plane
 
-__all__ = ["ShaftDeflection", "shaft_deflection", "TrackDeflection", "track_deflection"]
+__all__ = ["ShaftDeflection", "shaft_deflection", "TrackDeflection", "track_deflection", "axis_from_segmentation"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,6 +109,23 @@ def shaft_deflection(
     planar = to_bending_plane([pts], used, toward=toward)
     axial, lateral = planar.axial[0], planar.lateral[0]
     return ShaftDeflection(axial, lateral, pts[:, 0], pts[:, 1], float(axial[-1]), float(lateral[-1]), used, source)
+
+
+def axis_from_segmentation(reference, pixel_spacing: float, *, origin=(0.0, 0.0)) -> AxisFit:
+    """The unbent axis fitted to the segmented straight needle of a reference frame (image metres).
+
+    ``reference`` is the :class:`Segmentation` of an image of the straight
+    needle (before the insertion, or held along the insertion direction);
+    the line through its centreline (:func:`needlebend.model.axis.fit_axis`),
+    with the entry point its entry projected on the line. Its
+    ``residual_rms`` says how straight the reference needle was.
+    """
+    h = float(pixel_spacing)
+    if not (np.isfinite(h) and h > 0):
+        raise ValueError(f"pixel_spacing must be > 0 m (got {pixel_spacing!r})")
+    org = np.asarray(origin, dtype=float).reshape(2)
+    pts = org + np.asarray(reference.curve_px, dtype=float) * h
+    return fit_axis(pts, entry=np.asarray(reference.entry_m, dtype=float))
 
 
 def _entry_tangent(seg) -> np.ndarray:

@@ -40,6 +40,7 @@ __all__ = [
     "read_shapes",
     "read_reference_axis",
     "format_tracked",
+    "format_shape",
     "nearest_frame",
 ]
 
@@ -209,4 +210,22 @@ def format_tracked(frame, time_s, depth_m, deflection_m, confidence, found, dx_m
             str(int(i)), cell(t, "{:.6f}"), cell(d * 1e3, "{:.4f}"), cell(v * 1e3, "{:.4f}"), cell(c, "{:.3f}"),
             "1" if f else "0", cell(dx * 1e3, "{:.4f}"), cell(dy * 1e3, "{:.4f}"), cell(w * 1e3, "{:.4f}"),
         ]))
+    return "\n".join(lines) + "\n"
+
+
+def format_shape(axial_m, lateral_m, *, depth_m: float | None = None, x_m=None, y_m=None) -> str:
+    """A 2-D shape CSV text (``depth_mm`` when given, ``axial_mm, lateral_mm``, then ``x_mm, y_mm`` when given).
+
+    With ``depth_m`` it is a shape file :func:`read_shapes` reads (``segment --csv --depth-mm``).
+    """
+    a = np.asarray(axial_m, dtype=float).reshape(-1)
+    v = np.asarray(lateral_m, dtype=float).reshape(-1)
+    cols = ([np.full(a.size, depth_m)] if depth_m is not None else []) + [a, v]
+    names = (["depth_mm"] if depth_m is not None else []) + ["axial_mm", "lateral_mm"]
+    if x_m is not None and y_m is not None:
+        cols += [np.asarray(x_m, dtype=float).reshape(-1), np.asarray(y_m, dtype=float).reshape(-1)]
+        names += ["x_mm", "y_mm"]
+    lines = [",".join(names)]
+    for row in zip(*cols):
+        lines.append(",".join(f"{float(c) * 1e3:.4f}" for c in row))
     return "\n".join(lines) + "\n"
