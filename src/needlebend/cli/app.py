@@ -363,12 +363,13 @@ def demo(plot, force, as_json):
 # ---------------------------------------------------------------------- further commands
 def _register_commands() -> None:
     """Add the commands of the other sections (virtual sensor, tip load, ...)."""
-    from . import experiments, imaging, live, sensing
+    from . import experiments, imaging, live, plan, sensing
 
     sensing.register(cli)
     imaging.register(cli)
     experiments.register(cli)
     live.register(cli)
+    plan.register(cli)
 
 
 _register_commands()
