@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     r_fast, r_slow = (20, 3) if args.quick else (200, 7)
 
-    needle = nb.Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
+    needle = nb.PAPER_NEEDLE
     model = nb.LumpedModel(needle, 50, "hencky")
     observed = model.tip_deflection(OBS_DEPTH, Q, K0, K1)
     path_depths = np.arange(0, 141) / 1e3

@@ -10,10 +10,7 @@ import json
 from importlib import resources
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+from needlebend.plotting import plt  # selects the Agg backend
 import numpy as np
 
 import needlebend as nb
@@ -21,7 +18,7 @@ from needlebend.model import elastica
 from needlebend.plotting import plot_identification
 
 IMG = Path(__file__).parent / "img"
-NEEDLE = nb.Needle(0.2, 200e9, 0.635e-3, 0.5e-3)  # the paper's 18 G needle, L = 200 mm
+NEEDLE = nb.PAPER_NEEDLE  # the paper's 18 G needle, L = 200 mm
 EI = NEEDLE.flexural_rigidity
 Q = 1.47
 

@@ -9,11 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
 import matplotlib.patches as patches
-import matplotlib.pyplot as plt
+from needlebend.plotting import plt  # selects the Agg backend
 import numpy as np
 
 from needlebend.imaging.longitudinal import segment

@@ -15,10 +15,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+from needlebend.plotting import plt  # selects the Agg backend
 import numpy as np
 import pyigtl
 

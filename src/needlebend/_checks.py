@@ -73,3 +73,38 @@ def check_range_array(name: str, values, lo: float, hi: float, unit: str = "") -
         bad = arr[(arr < lo) | (arr > hi)].flat[0]
         raise ValueError(f"{name} must be in [{lo:g}, {hi:g}]{u} (got {bad:g})")
     return arr
+
+
+def check_output_folder(name: str, path, *, force: bool = False, create: bool = True, inputs=()):
+    """Return ``path`` as a :class:`~pathlib.Path` to a folder that exists, after checking it may be written into.
+
+    The one rule for every output folder: a new folder, or an empty one, or
+    any existing folder with ``force=True``; never a file, never one of the
+    ``inputs`` (e.g. the dataset being read) or a folder inside one. With ``create`` the
+    folder (and its parents) is created here, before any work.
+
+    Raises
+    ------
+    ValueError
+        ``path`` is empty (``""`` is not a folder name), or is or lies inside one of ``inputs``.
+    FileExistsError
+        ``path`` is a file, or a folder that is not empty and ``force`` is False.
+    OSError
+        The folder cannot be created.
+    """
+    from pathlib import Path
+
+    if str(path).strip() == "":
+        raise ValueError(f"{name} must be a folder path (got {str(path)!r})")
+    out = Path(path)
+    for src in inputs:
+        there, it = Path(src).resolve(), out.resolve()
+        if it == there or there in it.parents:
+            raise ValueError(f"{name} {str(path)!r} must not be the input dataset {str(src)!r} or a folder inside it")
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{name} {str(path)!r} exists and is not a folder")
+    if out.is_dir() and not force and any(out.iterdir()):
+        raise FileExistsError(f"{name} {str(path)!r} exists and is not empty; pass force=True to write into it")
+    if create:
+        out.mkdir(parents=True, exist_ok=True)
+    return out

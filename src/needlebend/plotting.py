@@ -1,8 +1,15 @@
-"""Figures (matplotlib, Agg backend): kept at the edge, out of the numerics."""
+"""Figures (matplotlib, Agg backend): kept at the edge, out of the numerics.
+
+This module is the one place that selects matplotlib's backend: figures are
+written to files, never shown. Other modules that draw take ``plt`` from here
+(``from needlebend.plotting import plt``). Importing it loads matplotlib, so only
+the commands that draw import it.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -10,7 +17,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .model.identification import Identification  # noqa: E402
+if TYPE_CHECKING:
+    from .model.identification import Identification
+    from .sensing.recordings import ForceTorqueRecording
+    from .sensing.virtual_sensor import VirtualSensorResult
+
+__all__ = ["plt", "plot_identification", "plot_virtual_sensor"]
 
 
 def plot_identification(
@@ -71,5 +83,53 @@ def plot_identification(
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def plot_virtual_sensor(
+    path: str | Path,
+    recording: ForceTorqueRecording,
+    result: VirtualSensorResult,
+    *,
+    model: int,
+    exact_loads: bool,
+    truth=None,
+) -> Path:
+    """Base force and moment, and the estimated tip deflection, against depth (Lehmann et al. Fig. 6–7).
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file (.png, .svg or .pdf).
+    recording : ForceTorqueRecording
+        The (tared, smoothed) recording the estimate was made from.
+    result : VirtualSensorResult
+        Of :func:`needlebend.sensing.virtual_sensor.estimate_tip_deflection`.
+    model : int
+        Load model 1, 2 or 3 (for the title).
+    exact_loads : bool
+        Whether the deflection is of the distributed loads (for the title).
+    truth : ndarray, optional
+        A measured tip deflection per sample, m, drawn for comparison.
+    """
+    d = recording.depth * 1e3
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    ax1.plot(d, recording.force, lw=0.8, label="F_R [N]")
+    ax1.plot(d, recording.moment * 10, lw=0.8, label="M_R ×10 [N·m]")
+    ax1.axhline(0, color="0.7", lw=0.5)
+    ax1.set_ylabel("base load")
+    ax1.legend(loc="best")
+    ax2.plot(d, result.tip_deflection * 1e3, lw=1.0, color="C3", label="estimated")
+    if truth is not None:
+        ax2.plot(d, np.asarray(truth) * 1e3, "k:", lw=1.0, label="measured")
+        ax2.legend(loc="best")
+    ax2.set_ylabel("tip deflection [mm]")
+    ax2.set_xlabel("insertion depth [mm]")
+    ax2.set_title(f"model {model}, {'exact distributed loads' if exact_loads else 'point loads'}", fontsize=9)
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
     plt.close(fig)
     return out

@@ -25,7 +25,7 @@ from needlebend.cli import main
 
 GRAVITY = 9.80665
 NEEDLE_18G = Needle.from_gauge(18, 0.2)  # what --gauge 18 --length-mm 200 means
-PAPER_NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)  # explicit radii of the paper
+from needlebend.model.needle import PAPER_NEEDLE  # noqa: E402  explicit radii of the paper
 EXPLICIT = ["--r-out-mm", "0.635", "--r-in-mm", "0.5", "--youngs-gpa", "200"]
 G18 = ["--gauge", "18", "--length-mm", "200"]
 Q = 1.47

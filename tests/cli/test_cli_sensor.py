@@ -70,7 +70,7 @@ def vs_args(files, *extra):
 
 # ---------------------------------------------------------------------- virtual-sensor: outputs
 def test_json_matches_library(files):
-    out = json.loads(ok(vs_args(files, "--json")))
+    out = json.loads(ok(vs_args(files, "--json", "--smooth", "0")))
     assert {"time_s", "depth_mm", "tip_deflection_mm", "load_1_n", "load_2_n", "flags"} <= set(out)
     rec, _ = remove_tare(read_force_torque_csv(files["rec"]))
     ei = Needle.from_gauge(18, 0.2, inner_radius=0.5e-3).flexural_rigidity
@@ -82,6 +82,50 @@ def test_json_matches_library(files):
     assert out["tare"]["force_n"] == pytest.approx(0.01, abs=2e-3)
     assert out["flag_counts"]["not_inserted"] == int(np.sum(rec.depth <= 0))
     assert out["needle"]["flexural_rigidity_nm2"] == pytest.approx(ei)
+    assert out["smooth"] is None
+
+
+def test_smoothing_is_on_by_default_with_a_window_of_0_1_s(files):
+    """Lehmann et al.'s Savitzky–Golay step (order 2) by default; the window is the odd sample count nearest 0.1 s."""
+    from scipy.signal import savgol_filter
+
+    out = json.loads(ok(vs_args(files, "--json")))
+    rec, _ = remove_tare(read_force_torque_csv(files["rec"]))
+    w = int(round(0.1 * rec.sample_rate))
+    w += 1 - w % 2
+    assert out["smooth"] == {"window": w, "order": 2} and w >= 5
+    ei = Needle.from_gauge(18, 0.2, inner_radius=0.5e-3).flexural_rigidity
+    f = savgol_filter(rec.force, w, 2, mode="interp")
+    m = savgol_filter(rec.moment, w, 2, mode="interp")
+    expect = vs.estimate_tip_deflection(f, m, rec.depth, model=3, needle_length=0.2, flexural_rigidity=ei)
+    np.testing.assert_allclose(out["tip_deflection_mm"], expect.tip_deflection * 1e3, rtol=1e-12, atol=1e-12)
+
+
+def test_error_against_the_recordings_truth_column(files):
+    """A recording with true_deflection_mm: the JSON and the table report the estimate's error against it."""
+    p = files["dir"] / "with_truth.csv"
+    syn = files["syn"]
+    syn.to_csv(p, with_truth=True)
+    args = vs_args(files, "--json")
+    args[1] = p
+    out = json.loads(ok(args))
+    truth = syn.true_deflection * 1e3
+    est = np.array(out["tip_deflection_mm"])
+    inserted = np.array(out["depth_mm"]) > 0
+    e = est[inserted] - truth[inserted]
+    assert out["truth"]["column"] == "true_deflection_mm"
+    assert out["truth"]["mean_absolute_error_mm"] == pytest.approx(np.mean(np.abs(e)), rel=1e-9)
+    assert out["truth"]["max_absolute_error_mm"] == pytest.approx(np.max(np.abs(e)), rel=1e-9)
+    assert out["truth"]["final_error_mm"] == pytest.approx(est[-1] - truth[-1], rel=1e-9, abs=1e-12)
+    args = vs_args(files)
+    args[1] = p
+    assert "against true_deflection_mm" in ok(args)
+    # a recording without one says nothing about it
+    bare = files["dir"] / "without_truth.csv"
+    syn.to_csv(bare, with_truth=False)
+    args = vs_args(files, "--json")
+    args[1] = bare
+    assert "truth" not in json.loads(ok(args))
 
 
 def test_estimate_tracks_the_truth(files):
@@ -140,14 +184,14 @@ def test_out_plot_and_table(files, tmp_path):
         ({"--model": "two"}, "--model must be one of 1, 2, 3 (got 'two')"),
         ({"--gauge": None}, "--gauge (e.g. 18) or --r-out-mm must be given (got neither)"),
         ({"--gauge": "30"}, "--gauge must be in [16, 25] (got 30)"),
-        ({"--gauge": "18.5"}, "'--gauge': '18.5' is not a valid integer"),
+        ({"--gauge": "18.5"}, "--gauge must be an integer in [16, 25] (got 18.5)"),
         ({"--length-mm": "-200"}, "--length-mm must be in (0, 10000] mm (got -200)"),
-        ({"--length-mm": "abc"}, "'--length-mm': 'abc' is not a valid float"),
+        ({"--length-mm": "abc"}, "--length-mm must be in (0, 10000] mm (got 'abc')"),
         ({"--length-mm": "inf"}, "--length-mm must be in (0, 10000] mm (got inf)"),
         ({"--r-in-mm": "0.65"}, "--r-in-mm must be in [0, 0.635) mm, the outer radius of 18 G (got 0.65)"),
-        ({"--r-in-mm": "-1"}, "--r-in-mm must be >= 0 (got -1)"),
+        ({"--r-in-mm": "-1"}, "--r-in-mm must be a finite number >= 0 mm (got -1)"),
         ({"--sensor-offset-mm": "x"}, "--sensor-offset-mm must be a finite number >= 0 mm (got 'x')"),
-        ({"--sensor-offset-mm": "-5"}, "--sensor-offset-mm must be a finite number >= 0 mm (got '-5')"),
+        ({"--sensor-offset-mm": "-5"}, "--sensor-offset-mm must be a finite number >= 0 mm (got -5)"),
         ({"--length-mm": "50"}, "depth_mm at row "),  # the recording goes to 80 mm
     ],
 )
@@ -166,14 +210,15 @@ def test_virtual_sensor_option_errors(files, change, expect):
     ("extra", "expect"),
     [
         (["--material", "gold"], "'--material': 'gold' is not one of 'nitinol', 'stainless'"),
-        (["--smooth", "4"], "--smooth must be an odd integer > --smooth-order 2 (got '4')"),
-        (["--smooth", "1"], "--smooth must be an odd integer > --smooth-order 2 (got '1')"),
-        (["--smooth", "abc"], "--smooth must be an integer >= 1 (got 'abc')"),
+        (["--smooth", "4"], "--smooth must be an odd integer > --smooth-order 2, or 0 (got 4)"),
+        (["--smooth", "1"], "--smooth must be an odd integer > --smooth-order 2, or 0 (got 1)"),
+        (["--smooth", "abc"], "--smooth must be an integer >= 0 (got 'abc')"),
         (["--smooth", "999999"], "--smooth must be <= the"),
-        (["--smooth-order", "-1"], "--smooth-order must be an integer in [0, 10] (got '-1')"),
-        (["--min-inserted-mm", "0"], "--min-inserted-mm must be a finite number > 0 mm (got '0')"),
+        (["--smooth-order", "-1"], "--smooth-order must be in [0, 10] (got -1)"),
+        (["--min-inserted-mm", "0"], "--min-inserted-mm must be a finite number > 0 mm (got 0)"),
         (["--column", "moment_x_nm"], "--column must be CANONICAL=HEADER"),
         (["--column", "torque=Mx"], "--column name must be one of"),
+        (["--column", "force_y_n=Fy", "--column", "force_y_n=F2"], "--column must map force_y_n once"),
         (["--column", "moment_x_nm=Mx"], "column Mx (mapped from moment_x_nm) must be in the header"),
         (["--plot", "fig.jpg"], "--plot must end in .png, .svg or .pdf (got 'fig.jpg')"),
     ],
@@ -267,10 +312,10 @@ def test_tip_load_flip_force(files):
     [
         ([], "AXIAL.csv must be given at least once (got no recording)"),
         (["A"], "--thickness-mm must be given"),
-        (["A", "--thickness-mm", "0"], "--thickness-mm must be a finite number > 0 mm (got '0')"),
+        (["A", "--thickness-mm", "0"], "--thickness-mm must be a finite number > 0 mm (got 0)"),
         (["A", "--thickness-mm", "x"], "--thickness-mm must be a finite number > 0 mm (got 'x')"),
-        (["A", "--thickness-mm", "20", "--bevel-deg", "95"], "--bevel-deg must be in (0, 90) degrees (got '95')"),
-        (["A", "--thickness-mm", "20", "--bevel-deg", "abc"], "--bevel-deg must be a finite number of degrees (got 'abc')"),
+        (["A", "--thickness-mm", "20", "--bevel-deg", "95"], "--bevel-deg must be in (0, 90) degrees (got 95)"),
+        (["A", "--thickness-mm", "20", "--bevel-deg", "abc"], "--bevel-deg must be in (0, 90) degrees (got 'abc')"),
         (["A", "--thickness-mm", "20", "--exit-depth-mm", "-3"], "--exit-depth-mm must be a finite number > 0 mm"),
         (["A", "--thickness-mm", "20", "--exit-depth-mm", "500"], "exit depth must be in (0, "),
         (["A", "--thickness-mm", "20", "--plateau-margin-mm", "0"], "--plateau-margin-mm must be a finite number > 0 mm"),

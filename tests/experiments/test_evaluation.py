@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from needlebend import LumpedModel, Needle
+from needlebend.model import needle as nb_needle
 from needlebend.experiments import dataset
 from needlebend.experiments.evaluation import EvaluationSettings, evaluate, reference_of
 from needlebend.experiments.measurement import measurement_errors
@@ -15,7 +16,7 @@ from needlebend.experiments.metrics import errors_of_path, min_depth_below
 from needlebend.experiments.simulate import simulate_experiment
 from needlebend.experiments.report import REPORT_FILES, write_report
 
-NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
+NEEDLE = nb_needle.PAPER_NEEDLE
 
 
 # ---------------------------------------------------------------------- metrics by hand

@@ -18,7 +18,7 @@ from needlebend import Identification, LumpedModel, Needle, identify, reachable_
 from needlebend.model.identification import METHODS, PatternSearchResult, pattern_search
 
 # The paper's 18 G brachytherapy needle (E = 200 GPa, r_out 0.635 mm, r_in 0.5 mm).
-PAPER_NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
+from needlebend.model.needle import PAPER_NEEDLE  # noqa: E402
 SCHEMES = ("hencky", "paper")
 MODELS = {s: LumpedModel(PAPER_NEEDLE, n_links=50, scheme=s) for s in SCHEMES}
 Q = 1.47  # N, the paper's tissue tip load

@@ -53,13 +53,13 @@ def test_column_mapping_with_scale(tmp_path):
 def test_parse_column_mapping():
     got = rc.parse_column_mapping(["moment_x_nm=Mx_Nmm*0.001", "force_y_n = Fy "], rc.FORCE_TORQUE_COLUMNS)
     assert got == {"moment_x_nm": ("Mx_Nmm", 0.001), "force_y_n": ("Fy", 1.0)}
-    with pytest.raises(ValueError, match="--column must be CANONICAL=HEADER"):
+    with pytest.raises(ValueError, match="column mapping must be CANONICAL=HEADER"):
         rc.parse_column_mapping(["moment_x_nm"], rc.FORCE_TORQUE_COLUMNS)
-    with pytest.raises(ValueError, match="--column name must be one of"):
+    with pytest.raises(ValueError, match="column mapping name must be one of"):
         rc.parse_column_mapping(["torque=Mx"], rc.FORCE_TORQUE_COLUMNS)
-    with pytest.raises(ValueError, match="--column scale must be finite and non-zero"):
+    with pytest.raises(ValueError, match="column mapping scale must be finite and non-zero"):
         rc.parse_column_mapping(["force_y_n=Fy*0"], rc.FORCE_TORQUE_COLUMNS)
-    with pytest.raises(ValueError, match="--column scale must be a number"):
+    with pytest.raises(ValueError, match="column mapping scale must be a number"):
         rc.parse_column_mapping(["force_y_n=Fy*abc"], rc.FORCE_TORQUE_COLUMNS)
 
 

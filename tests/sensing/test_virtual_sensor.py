@@ -12,11 +12,11 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_bvp
 
 from needlebend.sensing import virtual_sensor as vs
-from needlebend.model.needle import Needle
+from needlebend.model.needle import PAPER_NEEDLE, Needle
 from needlebend.sensing.synthetic import DISTRIBUTIONS, synthetic_recording
 
 L = 0.2
-EI = Needle(0.2, 200e9, 0.635e-3, 0.5e-3).flexural_rigidity  # the paper's 18 G needle
+EI = PAPER_NEEDLE.flexural_rigidity  # the paper's 18 G needle
 MODEL_NUMBERS = (1, 2, 3)
 
 

@@ -27,7 +27,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..experiments import dataset as ds_mod
-from .common import output_file
+from .common import n_links_type, output_file, output_folder
 from ..experiments.presets import PRESETS
 
 __all__ = ["register", "simulate_cmd", "check_cmd", "evaluate_cmd", "demo_chain_cmd"]
@@ -38,24 +38,8 @@ def _progress(console: Console, label: str):
 
 
 def _out_folder(path: str, force: bool, flag: str = "--out", inputs=()) -> Path:
-    """The output folder, checked before any work: a path, not a file, not one of ``inputs`` or inside one,
-    empty unless ``force``; created here."""
-    if not path.strip():
-        raise click.UsageError(f"{flag} must be a folder path (got {path!r})")
-    out = Path(path)
-    for src in inputs:
-        there, it = Path(src).resolve(), out.resolve()
-        if it == there or there in it.parents:
-            raise click.UsageError(f"{flag} {path!r} must not be the input dataset {str(src)!r} or a folder inside it")
-    if out.exists() and not out.is_dir():
-        raise click.UsageError(f"{flag} {path!r} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise click.UsageError(f"{flag} {path!r} exists and is not empty; pass --force to write into it")
-    try:  # before any work: a folder that cannot be made is said at once
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise click.UsageError(f"{flag} {path!r}: cannot create the folder ({exc.strerror})") from None
-    return out
+    """The output folder, checked before any work (the one rule: needlebend._checks.check_output_folder)."""
+    return output_folder(flag, path, force, inputs=inputs)
 
 
 @click.command("simulate")
@@ -131,7 +115,7 @@ def check_cmd(dataset):
 @click.option("--reference", type=click.Choice(["auto", "truth", "measured"]), default="auto", show_default=True,
               help="Errors against the truth (if the dataset has it) or the measurement.")
 @click.option("--tip-load-n", type=float, default=None, help="Tip load Q, N (default: from the thin-sample recordings).")
-@click.option("--n-links", type=int, default=50, show_default=True)
+@click.option("--n-links", type=n_links_type(), default=50, show_default=True, help="Number of rigid links of the lumped model.")
 @click.option("--scheme", type=click.Choice(["hencky", "paper"]), default="hencky", show_default=True)
 @click.option("--force", is_flag=True, help="Replace the report in a non-empty --out folder.")
 def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n, n_links, scheme, force):
@@ -158,8 +142,6 @@ def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n
                                f"at most {MAX_SWEEP_DEPTHS} sampled depths (got {c:g})")
     if tip_load_n is not None and not (math.isfinite(tip_load_n) and 0 < tip_load_n <= 1000):
         raise click.UsageError(f"--tip-load-n must be in (0, 1000] N (got {tip_load_n:g})")
-    if not 2 <= n_links <= 100_000:
-        raise click.UsageError(f"--n-links must be in [2, 100000] (got {n_links})")
     if reference == "truth" and any(ins.true_tip_deflection is None for ins in d.insertions):
         raise click.UsageError("--reference truth needs the column true_tip_deflection_mm in every insertion table")
     folder = _out_folder(out, force, inputs=(dataset,))

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import click
 
-from .common import build_needle, finite, in_range, needle_options
+from .common import build_needle, finite, in_range, n_links_type, needle_options
 from ..model.lumped import K1_RANGE, LumpedModel
 
 __all__ = ["register"]
@@ -65,7 +65,7 @@ def register(group: click.Group) -> None:
 
     @group.command("serve")
     @needle_options
-    @click.option("--n-links", type=int, default=50, show_default=True, help="Links of the lumped model.")
+    @click.option("--n-links", type=n_links_type(), default=50, show_default=True, help="Links of the lumped model.")
     @click.option("--tip-load-n", type=float, required=True, help="Transverse tip load Q, N (thin-sample experiment).")
     @click.option("--k1", type=float, help="Known tissue exponent k1 (else fitted).")
     @click.option("--final-depth-mm", type=float, default=140.0, show_default=True, help="Predict the path to this depth.")
@@ -96,8 +96,6 @@ def register(group: click.Group) -> None:
         from ..live import DeviceNames, LinkSpec, LiveConfig, LiveService
 
         needle = build_needle(gauge, length_mm, r_out_mm, r_in_mm, youngs_gpa, material)
-        if not 2 <= n_links <= 100_000:
-            raise click.UsageError(f"--n-links must be in [2, 100000] (got {n_links})")
         q = finite("--tip-load-n", tip_load_n)
         if q == 0:
             raise click.UsageError("--tip-load-n must be non-zero (got 0)")

@@ -82,6 +82,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._checks import check_output_folder
 from ..model.needle import Needle
 from ..sensing.recordings import AxialForceRecording
 from .validation import COLUMNS, REQUIRED_COLUMNS, DatasetError, Problem, scan, schema
@@ -358,11 +359,7 @@ def write(root, metadata: Mapping, insertions: Sequence[InsertionTable], *, forc
     DatasetError
         If the written dataset does not validate.
     """
-    root = Path(root)
-    if root.exists() and not root.is_dir():
-        raise FileExistsError(f"{root} exists and is not a folder")
-    if root.is_dir() and any(root.iterdir()) and not force:
-        raise FileExistsError(f"{root} exists and is not empty; pass force=True (--force) to write into it")
+    root = check_output_folder("root", root, force=force)
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "units": {"length": "mm", "force": "N", "moment": "N*m", "angle": "deg", "time": "s"}}
     meta.update({k: v for k, v in metadata.items() if k != "insertions"})
     listed = []

@@ -68,7 +68,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .simulator import Layer, SolverSettings, Tissue, foundation_for_curvature, simulate_insertion
-from ..model.needle import Needle
+from ..model.needle import PAPER_NEEDLE, Needle
 
 __all__ = [
     "PRESETS",
@@ -82,8 +82,7 @@ __all__ = [
     "sample_tissue",
 ]
 
-#: Rossa et al. §II-C: the 18 G brachytherapy needle (K = 3.93 N·m/rad at n = 50 needs L = 200 mm).
-PAPER_NEEDLE = Needle(0.200, 200e9, 0.635e-3, 0.5e-3)
+# PAPER_NEEDLE (re-exported): Rossa et al.'s 18 G needle, defined once in needlebend.model.needle.
 #: Rossa et al. §V-C: bevel angle β.
 BEVEL_ANGLE = math.radians(20.0)
 

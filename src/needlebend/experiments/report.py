@@ -23,13 +23,11 @@ import re
 from dataclasses import asdict
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from ..plotting import plt  # noqa: E402  selects the Agg backend
 import numpy as np  # noqa: E402
 
 from markdown_it import MarkdownIt  # noqa: E402
+from .._checks import check_output_folder  # noqa: E402
 
 from .evaluation import Evaluation  # noqa: E402
 from .evaluation_results import COMPARISON_COLUMNS  # noqa: E402
@@ -324,12 +322,7 @@ def write_report(ev: Evaluation, out, *, force: bool = False, command: str = "",
     -------
     Path
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"{out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise FileExistsError(f"{out} exists and is not empty; pass --force to replace the report in it")
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_output_folder("out", out, force=force)
     settings = _settings(ev, command, dataset_path)
     settings_text = json.dumps(settings, indent=2, default=float)
     (out / "settings.json").write_text(settings_text + "\n", encoding="utf-8")

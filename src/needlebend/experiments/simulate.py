@@ -53,6 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from .._checks import check_output_folder
 from .dataset import InsertionTable, write
 from .simulator import SolverSettings, simulate_insertion
 from .presets import PRESETS, Preset, sample_tissue
@@ -201,9 +202,7 @@ def simulate_experiment(
         raise ValueError(f"insertions must be an integer in [1, 1000] (got {n_insertions!r})")
     if probe_plane_depth is not None and not 0 < probe_plane_depth < preset.final_depth:
         raise ValueError(f"probe plane depth must be in (0, {preset.final_depth * 1e3:g}) mm (got {probe_plane_depth * 1e3:g})")
-    out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
-        raise FileExistsError(f"{out} exists and is not empty; pass --force to write into it")
+    out = check_output_folder("out", out, force=force, create=False)  # created once the inputs are checked
     st = settings or SolverSettings()
     rng = np.random.default_rng(seed)
     measure = measure or NoisyTipMeasurement(preset.measurement)

@@ -54,14 +54,17 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import optimize, stats
 
 from .._checks import check_finite, check_in_range, check_positive
 from .k0_roots import is_monotone, k0_roots, max_deflection
 from .lumped import K1_RANGE, LumpedModel, Shape
 from .pattern_search import PatternSearchResult, pattern_search
+
+if TYPE_CHECKING:
+    from .fit import FitDetails
 
 __all__ = [
     "Identification",
@@ -72,9 +75,37 @@ __all__ = [
     "pattern_search",
     "PatternSearchResult",
     "METHODS",
+    "RESULT_METHODS",
+    "FIXED_PLANE",
+    "ObservationError",
 ]
 
-METHODS = ("auto", "root", "pattern-search", "least-squares")
+#: Every value :attr:`Identification.method` takes (what ran), in one place: the
+#: three of :func:`identify`, then :func:`identify_fixed_plane`'s, then
+#: :func:`needlebend.model.fit.fit_observations`'s.
+RESULT_METHODS = ("root", "pattern-search", "least-squares", "fixed-plane-least-squares", "observations")
+#: The fit from shaft offsets at a fixed probe plane (:func:`identify_fixed_plane`).
+FIXED_PLANE = RESULT_METHODS[3]
+#: The ``method`` choices of :func:`identify`: ``"auto"`` and its three methods.
+METHODS = ("auto", *RESULT_METHODS[:3])
+
+
+class ObservationError(ValueError):
+    """An observation :func:`identify` refuses; the message names it by number, in SI.
+
+    Attributes
+    ----------
+    index : int
+        0-based position of the observation.
+    field : {"depth", "deflection"}
+        What is wrong with it.
+    low, high : float
+        The allowed open range of that field, m (for a deflection: along the tip load).
+    """
+
+    def __init__(self, message: str, *, index: int, field: str, low: float, high: float):
+        super().__init__(message)
+        self.index, self.field, self.low, self.high = index, field, low, high
 DEFAULT_K1_BOUNDS = (0.0, 4.0)
 _LOG10_K0_SPAN = 12.0  # pattern-search / least-squares search ±12 decades about the start
 _FAMILY_SIZE = 41
@@ -145,9 +176,18 @@ class Identification:
     family_k1: np.ndarray | None = None
     family_k0: np.ndarray | None = None
     k1_given: bool = False
-    details: object | None = None
+    details: FitDetails | None = None
     k0_solutions: np.ndarray | None = None
     ambiguous: bool = False
+
+    def __post_init__(self):
+        if self.method not in RESULT_METHODS:
+            raise ValueError(f"method must be one of {list(RESULT_METHODS)} (got {self.method!r})")
+
+    @property
+    def from_fixed_plane(self) -> bool:
+        """True when fitted to shaft offsets at a fixed plane (:func:`identify_fixed_plane`), not tip observations."""
+        return self.method == FIXED_PLANE
 
     @property
     def residual_rms(self) -> float:
@@ -203,12 +243,14 @@ class Identification:
         """
         if self.details is not None:  # an observation-set fit: its own delta method (model.fit)
             return self.details.tip_path_interval(self, depths, deflection_sd, coverage)
-        if self.method.startswith("fixed-plane"):
+        if self.from_fixed_plane:
             raise ValueError("tip_path_interval needs tip observations (this fit is from shaft offsets at a fixed plane)")
         sd = check_positive("deflection_sd", deflection_sd, "m")
         p = check_in_range("coverage", coverage, 0.0, 1.0)
         if p >= 1.0:
             raise ValueError(f"coverage must be in (0, 1) (got {coverage!r})")
+        from scipy import stats  # imported where used: ``import needlebend`` stays light
+
         z = float(stats.norm.ppf(0.5 * (1.0 + p)))
         d = np.atleast_1d(np.asarray(depths, dtype=float))
         if len(self.observations) == 1:
@@ -324,6 +366,8 @@ def identify(
     -------
     Identification
     """
+    import scipy.optimize  # noqa: F401  imported on first use, before the clock starts (time_s is the fit alone)
+
     started = time.perf_counter()
     q = _check_load(model, tip_load)
     if method not in METHODS:
@@ -379,14 +423,16 @@ def _check_observations(model: LumpedModel, q: float, observations, k1, k1_bound
     length = model.needle.length
     for j, (depth, defl) in enumerate(obs):
         if not (math.isfinite(depth) and 0.0 < depth <= length):
-            raise ValueError(f"observation {j + 1}: depth must be in (0, {length:g}] m (got {depth!r})")
+            raise ObservationError(f"observation {j + 1}: depth must be in (0, {length:g}] m (got {depth!r})",
+                                   index=j, field="depth", low=0.0, high=length)
         if not math.isfinite(defl):
             raise ValueError(f"observation {j + 1}: deflection must be finite (got {defl!r})")
         reach = reachable_deflection(model, q, depth, k1=k1, k1_bounds=k1_bounds)
         if not 0.0 < defl / math.copysign(1.0, q) < abs(reach):
-            raise ValueError(
+            raise ObservationError(
                 f"observation {j + 1}: deflection at depth {depth:g} m must be in (0, {abs(reach):g}) m "
-                f"along the tip load, the range any k0 >= 0 can reach (got {defl:g})"
+                f"along the tip load, the range any k0 >= 0 can reach (got {defl:g})",
+                index=j, field="deflection", low=0.0, high=abs(reach),
             )
     return obs
 
@@ -520,6 +566,8 @@ def _fit_log_k0_k1(residual, u0, k1_0, k1, k1_bounds, depths):
     else:
         x0, lb, ub = [u0], [u0 - span], [u0 + span]
     x0 = np.clip(x0, np.nextafter(lb, np.inf), np.nextafter(ub, -np.inf))
+    from scipy import optimize
+
     sol = optimize.least_squares(residual, x0, bounds=(lb, ub), x_scale=1.0, xtol=1e-12, ftol=1e-12, gtol=1e-12)
     k0_hat = math.exp(sol.x[0])
     k1_hat = float(sol.x[1]) if k1 is None else k1
@@ -604,6 +652,8 @@ def identify_fixed_plane(
         ``method="fixed-plane-least-squares"``. :meth:`Identification.tip_path`
         predicts the tip as usual.
     """
+    import scipy.optimize  # noqa: F401  imported on first use, before the clock starts (time_s is the fit alone)
+
     started = time.perf_counter()
     q = _check_load(model, tip_load)
     length = model.needle.length
@@ -652,7 +702,7 @@ def identify_fixed_plane(
     k0_hat, k1_hat, sol, cond, ill = _fit_log_k0_k1(residual, u0, k1_0, k1, (lo, hi), obs[:, 0])
     res = predicted(k0_hat, k1_hat) - obs[:, 1]
     return Identification(
-        model, q, k0_hat, k1_hat, obs, res, "fixed-plane-least-squares", int(sol.nfev), evals,
+        model, q, k0_hat, k1_hat, obs, res, FIXED_PLANE, int(sol.nfev), evals,
         time.perf_counter() - started, bool(sol.success), ill_conditioned=ill, condition_number=cond,
         k1_given=k1 is not None,
     )

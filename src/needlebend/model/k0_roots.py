@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import optimize
 
 from .lumped import LumpedModel
 
@@ -77,6 +76,8 @@ def k0_roots(model: LumpedModel, tip_load: float, depth: float, deflection: floa
         return (raw(q, math.exp(u)) - defl) / defl
 
     def refine(lo, hi):
+        from scipy import optimize  # imported where used: ``import needlebend`` stays light
+
         u, info = optimize.brentq(gap, lo, hi, xtol=_XTOL, rtol=4 * np.finfo(float).eps, full_output=True)
         counter[1] += info.iterations
         return math.exp(u)
@@ -170,6 +171,8 @@ def max_deflection(model: LumpedModel, tip_load: float, depth: float, k1: float)
     j = int(np.argmax(along))
     best = max(sign * v0, float(along[j]))
     if 0 < j < grid.size - 1:
+        from scipy import optimize
+
         res = optimize.minimize_scalar(
             lambda u: -sign * raw(q, math.exp(u)), bounds=(grid[j - 1], grid[j + 1]), method="bounded",
             options={"xatol": 1e-10},

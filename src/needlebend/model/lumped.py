@@ -59,7 +59,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import optimize
 
 from .._checks import check_finite, check_in_range, check_nonnegative, check_range_array
 from .needle import Needle
@@ -76,6 +75,7 @@ SCHEMES = ("hencky", "paper")
 MAX_DEAD_LOAD = 1e3  # largest dimensionless free-space load |P|·L²/EI accepted
 MAX_TIP_LOAD = 1e3  # largest dimensionless follower tip load |Q|·L²/EI accepted
 K1_RANGE = (-10.0, 10.0)  # tissue exponent k1 accepted (the paper's values lie in 1.2 … 3.2)
+N_LINKS_RANGE = (2, 100_000)  # number of rigid links accepted
 _GRID_SNAP = 1e-9  # depths within this many links of a joint are snapped onto it
 
 
@@ -133,8 +133,9 @@ class LumpedModel:
     _s: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        if not isinstance(self.n_links, (int, np.integer)) or isinstance(self.n_links, bool) or not 2 <= self.n_links <= 100_000:
-            raise ValueError(f"n_links must be an integer in [2, 100000] (got {self.n_links!r})")
+        lo, hi = N_LINKS_RANGE
+        if not isinstance(self.n_links, (int, np.integer)) or isinstance(self.n_links, bool) or not lo <= self.n_links <= hi:
+            raise ValueError(f"n_links must be an integer in [{lo}, {hi}] (got {self.n_links!r})")
         if self.scheme not in SCHEMES:
             raise ValueError(f"scheme must be one of {list(SCHEMES)} (got {self.scheme!r})")
         object.__setattr__(self, "_s", self.link_length * np.arange(1, self.n_links + 1))
@@ -216,6 +217,11 @@ class LumpedModel:
 
     _check_tip_load = check_tip_load
 
+    @property
+    def max_dead_load(self) -> float:
+        """Largest |P| of :meth:`free_space_deflection`, N: ``MAX_DEAD_LOAD``·EI/L²."""
+        return MAX_DEAD_LOAD * self.needle.flexural_rigidity / self.needle.length**2
+
     def depth_evaluator(self, depth: float, k1: float):
         """A fast scalar function ``(tip_load, k0) -> tip deflection`` at one depth.
 
@@ -280,7 +286,7 @@ class LumpedModel:
         def clamp_angle(alpha):
             return alpha - _sweep_angles(c, load, ell, "dead", alpha)[-1]
 
-        limit = MAX_DEAD_LOAD * self.needle.flexural_rigidity / self.needle.length**2
+        limit = self.max_dead_load
         if abs(load) > limit:
             raise ValueError(
                 f"load must be in [-{limit:.4g}, {limit:.4g}] N for this needle (|P|·L²/EI <= {MAX_DEAD_LOAD:g})"
@@ -292,6 +298,8 @@ class LumpedModel:
             grid = math.copysign(1.0, load) * np.linspace(math.pi / 2, 0.0, 257)
             values = [clamp_angle(a) for a in grid]
             j = next(i for i in range(1, len(grid)) if values[i] == 0.0 or (values[i] > 0) != (values[0] > 0))
+            from scipy import optimize  # imported where used: ``import needlebend`` stays light
+
             alpha = optimize.brentq(clamp_angle, grid[j], grid[j - 1], xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
         psi = _sweep_angles(c, load, ell, "dead", alpha)
         return self._shape_from_angles(psi, self.needle.length)
@@ -561,6 +569,8 @@ def solve_equilibrium_generic(
 
         def residual(th, f=fraction):
             return th - f * c_base * torques(th)
+
+        from scipy import optimize
 
         sol = optimize.root(residual, theta, method="hybr", tol=1e-14)
         if not sol.success and np.max(np.abs(residual(sol.x))) > 1e-12:

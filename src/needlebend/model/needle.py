@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from .._checks import check_in_range
 
-__all__ = ["Needle", "GAUGE_DIAMETERS_MM", "MATERIAL_MODULI_PA"]
+__all__ = ["Needle", "GAUGE_DIAMETERS_MM", "MATERIAL_MODULI_PA", "PAPER_NEEDLE"]
 
 #: Nominal outer and inner diameters (mm) of regular-wall hypodermic tubing by
 #: gauge. Outer diameters are the Stubs iron-wire gauge sizes that ISO 9626:2016
@@ -128,3 +128,10 @@ class Needle:
         od_mm, id_mm = GAUGE_DIAMETERS_MM[gauge]
         r_in = id_mm / 2e3 if inner_radius is None else inner_radius
         return cls(length, MATERIAL_MODULI_PA[material], od_mm / 2e3, r_in)
+
+
+#: The 18 G brachytherapy needle of the papers: E = 200 GPa, r_out = 0.635 mm and a
+#: thin wall with r_in = 0.5 mm (I = 7.86e-14 m⁴, Rossa et al. §VI-A), L = 200 mm
+#: (Lehmann et al. §IV). The one copy of these numbers in the package, tests,
+#: benchmarks and docs scripts.
+PAPER_NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)

@@ -88,8 +88,8 @@ FORCE_TORQUE_COLUMNS = ("time_s", "depth_mm", "force_y_n", "moment_x_nm")
 #: Canonical columns of an axial-force recording; ``time_s`` is optional.
 AXIAL_COLUMNS = ("depth_mm", "axial_force_n", "time_s")
 
-MAX_FORCE_N = 100.0
-MAX_MOMENT_NM = 10.0
+MAX_FORCE_N = 100.0  # the one bound of a plausible force column, N (also the dataset checks')
+MAX_MOMENT_NM = 10.0  # ... and of a moment column, N·m
 MAX_DEPTH_MM = 1000.0
 MAX_RATE_RATIO = 5.0
 
@@ -200,18 +200,20 @@ def parse_column_mapping(items: Sequence[str], allowed: Sequence[str]) -> dict[s
         key, sep, rest = item.partition("=")
         key = key.strip()
         if not sep or not rest.strip():
-            raise ValueError(f"--column must be CANONICAL=HEADER or CANONICAL=HEADER*SCALE (got {item!r})")
+            raise ValueError(f"column mapping must be CANONICAL=HEADER or CANONICAL=HEADER*SCALE (got {item!r})")
         if key not in allowed:
-            raise ValueError(f"--column name must be one of {', '.join(allowed)} (got {key!r})")
+            raise ValueError(f"column mapping name must be one of {', '.join(allowed)} (got {key!r})")
+        if key in out:
+            raise ValueError(f"column mapping must map {key} once (got it twice: {item!r})")
         header, scale = rest.strip(), 1.0
         head, star, tail = header.rpartition("*")
         if star:
             try:
                 scale = float(tail)
             except ValueError:
-                raise ValueError(f"--column scale must be a number after '*' (got {tail!r} in {item!r})") from None
+                raise ValueError(f"column mapping scale must be a number after '*' (got {tail!r} in {item!r})") from None
             if not math.isfinite(scale) or scale == 0:
-                raise ValueError(f"--column scale must be finite and non-zero (got {tail!r} in {item!r})")
+                raise ValueError(f"column mapping scale must be finite and non-zero (got {tail!r} in {item!r})")
             header = head.strip()
         out[key] = (header, scale)
     return out

@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._checks import check_nonnegative, check_positive
-from ..model.needle import Needle
+from ..model.needle import PAPER_NEEDLE
 from .recordings import AxialForceRecording, ForceTorqueRecording, write_csv
 
 __all__ = [
@@ -58,9 +58,7 @@ __all__ = [
     "synthetic_recording",
 ]
 
-#: The paper's 18 G brachytherapy needle: 200 mm, 200 GPa, r_out 0.635 mm,
-#: r_in 0.5 mm (I = 7.86e-14 m⁴, Lehmann et al. §III).
-PAPER_NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
+# PAPER_NEEDLE (re-exported): the papers' 18 G needle, defined once in needlebend.model.needle.
 
 # (E[w]/s, E[w³]/s³) of the densities used here, w the distance from the tip
 _MOMENTS = {

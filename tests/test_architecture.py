@@ -1,0 +1,91 @@
+"""The package's shape: nothing imports upward (import-linter), and importing it stays light.
+
+The layers contract lives in pyproject.toml ([tool.importlinter]); this test runs
+it, so ``make test`` checks it, and shows the checker does catch a broken one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
+
+
+def _env():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(SRC) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+def _lint(config: Path) -> subprocess.CompletedProcess:
+    pytest.importorskip("importlinter")
+    code = "import sys; from importlinter.cli import lint_imports; sys.exit(lint_imports(config_filename=sys.argv[1], no_cache=True))"
+    return subprocess.run([sys.executable, "-c", code, str(config)], cwd=ROOT, env=_env(), capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_layers_contract_is_kept():
+    proc = _lint(ROOT / "pyproject.toml")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "1 kept, 0 broken" in proc.stdout
+
+
+def test_the_checker_catches_an_upward_import(tmp_path):
+    """The same checker on a contract the code breaks (model above cli: cli imports model) must fail."""
+    cfg = tmp_path / "broken.toml"
+    cfg.write_text(
+        '[tool.importlinter]\nroot_package = "needlebend"\n\n[[tool.importlinter.contracts]]\n'
+        'name = "upside down"\ntype = "layers"\nlayers = ["needlebend.model", "needlebend.cli"]\n'
+    )
+    proc = _lint(cfg)
+    assert proc.returncode != 0 and "BROKEN" in proc.stdout.upper(), proc.stdout + proc.stderr
+
+
+HEAVY = ("scipy.stats", "scipy.optimize", "matplotlib", "skimage", "pydicom", "imageio", "pyigtl", "numba")
+
+
+def _modules_after(code: str) -> set[str]:
+    probe = code + "\nimport json, sys\nprint(json.dumps(sorted(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", probe], env=_env(), capture_output=True, text=True, check=True, timeout=120)
+    return set(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+def _heavy(mods: set[str]) -> list[str]:
+    return sorted(m for m in mods if any(m == h or m.startswith(h + ".") for h in HEAVY))
+
+
+def test_import_needlebend_loads_no_heavy_library():
+    mods = _modules_after("import needlebend")
+    assert _heavy(mods) == []
+    assert "numpy" not in mods  # the public names load on first use
+
+
+def test_public_names_still_resolve_lazily():
+    mods = _modules_after("import needlebend as nb\nassert nb.LumpedModel(nb.PAPER_NEEDLE).n_links == 50\nnb.identify")
+    assert "needlebend.model.lumped" in mods and "needlebend.model.identification" in mods
+    assert _heavy(mods) == []
+
+
+def test_cli_version_imports_neither_numpy_nor_a_command():
+    mods = _modules_after(
+        "import sys\nfrom needlebend.cli import main\ntry:\n    main(['--version'])\nexcept SystemExit:\n    pass"
+    )
+    assert "numpy" not in mods and not any(m.startswith("needlebend.cli.") and m not in
+                                           ("needlebend.cli.app",) for m in mods), sorted(m for m in mods if "needlebend" in m)
+
+
+def test_predict_loads_only_what_it_uses():
+    mods = _modules_after(
+        "from needlebend.cli import main\ntry:\n    main(['predict', '--gauge', '18', '--tip-load-n', '1.47', '--k0', '1500',"
+        " '--k1', '1.5', '--json'])\nexcept SystemExit:\n    pass"
+    )
+    assert "needlebend.model.lumped" in mods
+    assert _heavy(mods) == [] and "scipy" not in mods
+    assert not {"needlebend.cli.imaging", "needlebend.cli.live", "needlebend.cli.experiments"} & mods
