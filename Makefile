@@ -7,10 +7,12 @@ STAMP := $(VENV)/.installed
 .PHONY: test demo bench clean
 
 $(STAMP): pyproject.toml
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
-	touch $(STAMP)
+	@test -x $(BIN)/python || { echo "make: creating the virtual environment $(VENV)/"; $(PYTHON) -m venv $(VENV); }
+	@echo "make: installing needlebend and its dependencies into $(VENV)/ (the first time takes about a minute)"
+	@$(BIN)/python -m pip install --quiet --upgrade pip
+	@$(BIN)/python -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
+	@echo "make: installed; run the commands as $(BIN)/needlebend ..., or 'source $(BIN)/activate' once, then needlebend ..."
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q
