@@ -338,7 +338,7 @@ class GuidanceCore:
                 if len(obs) < 2:
                     return
                 prev = est.fit
-                start = (prev.k0, prev.k1) if prev.method == "fixed-plane-least-squares" else None
+                start = (prev.k0, prev.k1) if prev.from_fixed_plane else None
                 est.fit = identify_fixed_plane(cfg.model, q, plane, obs, k1=cfg.k1, start=start)
             est.fit_depth = depth
             self.stats["refits"] += 1
@@ -351,7 +351,7 @@ class GuidanceCore:
         """The 95 % interval of the final tip from the current fit, when a deflection SD is configured."""
         cfg, est = self.config, self._est
         est.final_interval = None
-        if cfg.deflection_sd is None or est.fit.method.startswith("fixed-plane"):
+        if cfg.deflection_sd is None or est.fit.from_fixed_plane:
             return
         lo, hi = est.fit.tip_path_interval(cfg.final_depth, cfg.deflection_sd)
         est.final_interval = (float(lo), float(hi))
