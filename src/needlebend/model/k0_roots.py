@@ -132,6 +132,8 @@ def _scanned_roots(model, gap, depth, k1, refine) -> list:
         if g * values[i - 1] > 0.0 and g * values[i + 1] > 0.0 and abs(g) <= min(abs(values[i - 1]), abs(values[i + 1])):
             sign = math.copysign(1.0, g)
             a, b = grid[i - 1], grid[i + 1]
+            from scipy import optimize
+
             res = optimize.minimize_scalar(lambda u: sign * gap(u), bounds=(a, b), method="bounded", options={"xatol": 1e-12})
             g_ext = sign * res.fun
             if g_ext * g < 0.0:  # the extremum crosses the observation: a root on either side of it
