@@ -111,3 +111,12 @@ def test_output_folder_rule(tmp_path):
     later = tmp_path / "later"
     check_output_folder("out", later, create=False)
     assert not later.exists()
+
+
+def test_output_folder_is_never_an_input_or_inside_one(tmp_path):
+    data = tmp_path / "dataset"
+    data.mkdir()
+    for target in (data, data / "report", data / "a" / ".." / "b"):
+        with pytest.raises(ValueError, match="must not be the input dataset"):
+            check_output_folder("out", target, force=True, inputs=(data,))
+    assert check_output_folder("out", tmp_path / "report", inputs=(data,)).is_dir()

@@ -81,11 +81,15 @@ __all__ = [
 ]
 
 #: Every value :attr:`Identification.method` takes (what ran), in one place: the
-#: three of :func:`identify`, then :func:`identify_fixed_plane`'s, then
-#: :func:`needlebend.model.fit.fit_observations`'s.
-RESULT_METHODS = ("root", "pattern-search", "least-squares", "fixed-plane-least-squares", "observations")
+#: three of :func:`identify`, :func:`identify_fixed_plane`'s,
+#: :func:`needlebend.model.fit.fit_observations`'s, and the two of
+#: :func:`needlebend.model.path_fit.identify_path` (its ``PATH_METHODS``).
+RESULT_METHODS = ("root", "pattern-search", "least-squares", "fixed-plane-least-squares", "observations",
+                  "path-least-squares", "fixed-plane-path-least-squares")
 #: The fit from shaft offsets at a fixed probe plane (:func:`identify_fixed_plane`).
 FIXED_PLANE = RESULT_METHODS[3]
+#: The methods fitted to shaft offsets at a fixed plane, not to tip observations.
+FIXED_PLANE_METHODS = (FIXED_PLANE, RESULT_METHODS[6])
 #: The ``method`` choices of :func:`identify`: ``"auto"`` and its three methods.
 METHODS = ("auto", *RESULT_METHODS[:3])
 
@@ -187,7 +191,7 @@ class Identification:
     @property
     def from_fixed_plane(self) -> bool:
         """True when fitted to shaft offsets at a fixed plane (:func:`identify_fixed_plane`), not tip observations."""
-        return self.method == FIXED_PLANE
+        return self.method in FIXED_PLANE_METHODS
 
     @property
     def residual_rms(self) -> float:

@@ -32,11 +32,11 @@ import numpy as np
 from scipy import optimize
 
 from .._checks import check_finite
-from .identification import Identification, _as_pairs
+from .identification import RESULT_METHODS, Identification, _as_pairs
 
 __all__ = ["identify_path", "PATH_METHODS"]
 
-PATH_METHODS = ("path-least-squares", "fixed-plane-path-least-squares")
+PATH_METHODS = RESULT_METHODS[5:7]  # ("path-least-squares", "fixed-plane-path-least-squares"), listed there
 _LOG_K_BOUNDS = (math.log(1e3), math.log(1e15))  # N/m²: far beyond any tissue either side
 
 
