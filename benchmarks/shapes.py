@@ -26,7 +26,20 @@ from needlebend.model import fit as fit_module
 from needlebend.model.fit import fit_observations
 from needlebend.model.observations import Observation, ObservationSet
 
+import statistics
+import time
+
 from _bench import machine, median_time  # noqa: E402 (benchmarks/ is on sys.path)
+
+
+def median_cpu(fn, repeat: int) -> float:
+    """Median process CPU time of one call, s: less sensitive than wall time to other processes on the machine."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+    return statistics.median(times)
 
 Q, K0, K1 = 2.0, 800.0, 1.5
 DEPTHS = (0.06, 0.08, 0.10, 0.12, 0.14)
@@ -75,18 +88,22 @@ def main() -> None:
     t_eval = median_time(lambda: prob.misfit(Q, K0, K1, 0.0), repeat, 20)
     result = fit_observations(model, obs)
     t_fit = median_time(lambda: fit_observations(model, obs), repeat)
+    c_fit = median_cpu(lambda: fit_observations(model, obs), repeat)
     base = baseline(model, obs)
     t_base = median_time(lambda: baseline(model, obs), repeat)
+    c_base = median_cpu(lambda: baseline(model, obs), repeat)
     print(f"one evaluation of the {len(DEPTHS)} shapes      {t_eval * 1e3:8.3f} ms")
     print(
-        f"fit_observations (Q, k0, k1)       {t_fit * 1e3:8.2f} ms   {result.evaluations} evaluations, "
+        f"fit_observations (Q, k0, k1)       {t_fit * 1e3:8.2f} ms wall, {c_fit * 1e3:6.2f} ms CPU   "
+        f"{result.evaluations} evaluations, "
         f"Q = {result.tip_load:.4f} N, k1 = {result.k1:.4f}"
     )
     print(
-        f"baseline trf on (log Q, log k0, k1) {t_base * 1e3:7.2f} ms   {base.nfev + 3 * base.njev} evaluations, "
+        f"baseline trf on (log Q, log k0, k1) {t_base * 1e3:7.2f} ms wall, {c_base * 1e3:6.2f} ms CPU   "
+        f"{base.nfev + 3 * base.njev} evaluations, "
         f"Q = {math.exp(base.x[0]):.4f} N, k1 = {base.x[2]:.4f}"
     )
-    print(f"speed-up {t_base / t_fit:.2f}x; target <= 20 ms: {'met' if t_fit <= 0.020 else 'NOT met'}")
+    print(f"speed-up {t_base / t_fit:.2f}x; target <= 20 ms (wall): {'met' if t_fit <= 0.020 else 'NOT met'}")
 
 
 if __name__ == "__main__":

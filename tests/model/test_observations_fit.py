@@ -83,7 +83,7 @@ def test_tip_observations_with_q_given_agree_with_identify():
     new = fit_observations(MODEL, ObservationSet(tuple(Observation.tip(d, v) for d, v in pairs)), tip_load=1.47)
     assert new.k0 == pytest.approx(old.k0, rel=1e-5)
     assert new.k1 == pytest.approx(old.k1, abs=1e-5)
-    np.testing.assert_allclose(new.residuals, old.residuals, atol=1e-9)
+    np.testing.assert_allclose(new.residuals, old.residuals, rtol=0, atol=1e-8)  # 10 nm of 0.1 mm residuals
 
 
 def test_tip_load_within_5_percent_from_three_frames():

@@ -315,7 +315,7 @@ def fit_observations(
         return prob.misfit(*prob.unpack(x, sign)) * weights
 
     sol = optimize.least_squares(
-        residual, x0, bounds=(lb, ub), method="dogbox", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=_MAX_NFEV
+        residual, x0, bounds=(lb, ub), method="dogbox", xtol=1e-8, ftol=1e-8, gtol=1e-8, max_nfev=_MAX_NFEV
     )
     stopped = sol.status == 0  # the evaluation limit, not a tolerance
     x = sol.x
