@@ -179,3 +179,19 @@ def test_live_core_tracks_exactly_like_the_batch_tracker():
     np.testing.assert_array_equal([p.tracked_px[0] for p in live], batch.x_px)
     np.testing.assert_array_equal([p.tracked_px[1] for p in live], batch.y_px)
     np.testing.assert_array_equal([p.found for p in live], batch.found & (batch.confidence >= 0.35))
+
+
+@pytest.mark.parametrize("bad_depth", [-0.005001, -0.05, 0.2001, 5.0])
+def test_implausible_depths_are_refused_and_held(truth, bad_depth):
+    core = GuidanceCore(config())
+    frames = Frames(seed=13)
+    for j in range(20, 41):
+        good = core.step(frames(truth.tip_lateral[j]), image_matrix(truth.depth[j]), truth.depth[j], j)
+    fit, n_obs = core.identification, len(core.observations)
+    r = core.step(frames(truth.tip_lateral[41]), image_matrix(0.041), bad_depth, 41)
+    assert r.held and not r.found and r.status["held"] == 1 and "implausible" in r.status["reason"]
+    assert core.identification is fit and len(core.observations) == n_obs
+    np.testing.assert_array_equal(by_device(r, "PredTipToReference").matrix, by_device(good, "PredTipToReference").matrix)
+    assert r.status["depth_mm"] == good.status["depth_mm"]  # the published depth is the last good one
+    # within the margin (the tip just above the surface) a depth is used
+    assert not GuidanceCore(config()).step(frames(0.0), image_matrix(-0.004), -0.004, 42).held

@@ -191,6 +191,9 @@ def test_malformed_and_unknown_messages_are_skipped(truth, tmp_path):
         peer.send(_raw("NDARRAY", "InsertionDepth", b"\x0b\x01\x00\x05" + b"\x00" * 8))  # 5 doubles announced, 1 sent
         peer.send(_raw("STRING", "InsertionDepth", struct.pack("> H H", 3, 4) + b"deep"))  # not a number
         peer.send(_raw("IMAGE", "Image_Reference", b"\x00" * 10))  # IMAGE body too short
+        held = peer.receive("NeedlebendStatus")  # the undecodable IMAGE is answered: held, with the reason
+        assert held is not None and status_dict(held.string)["held"] == "1"
+        assert "undecodable image" in status_dict(held.string)["reason"]
         peer.send(good + image_msg(frames(truth.tip_lateral[50]), 0.05, 1.0).pack())
         st = peer.receive("NeedlebendStatus")
         assert st is not None and status_dict(st.string)["held"] == "0"
@@ -205,7 +208,7 @@ def test_malformed_and_unknown_messages_are_skipped(truth, tmp_path):
         peer.close()
     finally:
         svc.stop()
-    assert svc.stats["frames_processed"] == 2
+    assert svc.stats["frames_processed"] == 3 and svc.stats["frames_held"] == 1
     skipped = [r for r in read_session(tmp_path / "s").messages if r["type"] == "SKIPPED"]
     assert len(skipped) == 5 and any("CRC" in r["payload"] for r in skipped)
 

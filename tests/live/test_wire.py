@@ -79,3 +79,12 @@ def test_bad_header_and_names_are_one_line_errors():
         parse_host_port("127.0.0.1:99999")
     with pytest.raises(ValueError, match="final_depth"):
         config(final_depth=0.5)
+
+
+def test_names_are_read_up_to_the_first_nul():
+    """Bytes after a name's NUL are padding (the reference library reads such names fine)."""
+    data = raw_peer.message("STRING", b"InsertionDepth\0\xff\xfe junk", b"\x00\x03\x00\x0252")
+    data += raw_peer.message("STRING\0\x01\x02", "Other", b"\x00\x03\x00\x01x")
+    depth, other = decode_all(data)
+    assert depth.device_name == "InsertionDepth" and depth.string == "52"
+    assert other.device_name == "Other" and other.string == "x"

@@ -107,6 +107,17 @@ class LiveConfig:
         interval of the tip at ``final_depth`` that it implies
         (:meth:`~needlebend.Identification.tip_path_interval`; fits from
         tip observations only, not the fixed probe's shaft offsets).
+    depth_margin : float
+        Depths below ``-depth_margin`` or beyond the needle length are
+        refused (frame held, with the reason), m.
+    start_motion : float
+        Follow mode without ``axis_px``: lateral motion (along the bend
+        direction, m) of the tracked point from its first position that
+        confirms the automatic start as the needle (it bends as it goes in).
+    static_depth : float
+        Insertion advance (m) after which a start never confirmed by motion
+        is taken for a static echo: the confidence then falls to 0 over
+        another half of it, and the frames are held with the reason.
     """
 
     model: LumpedModel
@@ -136,6 +147,9 @@ class LiveConfig:
     probe: str = "follow"
     probe_depth: float | None = None
     deflection_sd: float | None = None
+    depth_margin: float = 0.005
+    start_motion: float = 0.1e-3
+    static_depth: float = 0.030
 
     def __post_init__(self):
         if not math.isfinite(self.tip_load) or self.tip_load == 0:
@@ -170,3 +184,7 @@ class LiveConfig:
         sd = self.deflection_sd
         if sd is not None and not (isinstance(sd, (int, float)) and 0 < sd <= 0.01):
             raise ValueError(f"deflection_sd must be in (0, 0.01] m (got {sd!r})")
+        for name, hi in (("depth_margin", L), ("start_motion", 0.01), ("static_depth", L)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0 < v <= hi):
+                raise ValueError(f"{name} must be in (0, {hi:g}] m (got {v!r})")

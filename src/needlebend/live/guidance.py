@@ -110,12 +110,17 @@ class GuidanceCore:
     def __init__(self, config: LiveConfig):
         self.config = config
         self.stats = {"frames_processed": 0, "frames_held": 0, "frames_waiting": 0, "refits": 0, "refit_failures": 0}
+        self.n_frames = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the estimate, the observations and the tracker (a new insertion); the counters go on."""
+        config = self.config
         self._est = _Estimate()
         self._axis_px = None if config.axis_px is None else np.asarray(config.axis_px, dtype=float)
         self._tracker: Tracker | None = None
         self._confirmed = False  # the tracker has confidently found the needle at least once
         self._bins: dict[int, list] = {}
-        self.n_frames = 0
 
     @property
     def observations(self) -> list[tuple[float, float]]:
@@ -165,6 +170,9 @@ class GuidanceCore:
             reason = "image spacing must be in (0, 10] mm"
         elif not math.isfinite(depth):
             reason = "no insertion depth received yet"
+        elif not -cfg.depth_margin <= depth <= cfg.model.needle.length:
+            reason = (f"depth {depth * 1e3:.1f} mm is implausible: outside [{-cfg.depth_margin * 1e3:g}, "
+                      f"{cfg.model.needle.length * 1e3:g}] mm (the needle length)")
         elif cfg.probe == "fixed" and depth < cfg.probe_depth - _PLANE_TOL:
             waiting = True
             reason = (f"waiting for the tip to reach the probe plane at {cfg.probe_depth * 1e3:.1f} mm "

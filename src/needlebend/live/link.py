@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from .wire import MalformedMessage, StreamReader
 
-__all__ = ["LinkSpec", "Link", "parse_host_port"]
+__all__ = ["STABLE_CONNECTION_S", "LinkSpec", "Link", "parse_host_port"]
 
 
 def parse_host_port(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
@@ -69,6 +69,10 @@ class LinkSpec:
             raise ValueError("backoff must satisfy 0 < backoff_initial_s <= backoff_max_s")
 
 
+#: A connection that closes sooner than this after opening counts as failed: the back-off goes on, s.
+STABLE_CONNECTION_S = 1.0
+
+
 class Link:
     """A client or server OpenIGTLink link with its own reader thread.
 
@@ -79,26 +83,41 @@ class Link:
         ``on_message(fields, body, t_received)`` for every complete message
         (``t_received`` from :func:`time.perf_counter`).
     on_event : callable, optional
-        ``on_event(kind, text)`` for "connected", "disconnected", "error".
+        ``on_event(kind, text)`` on every change of state: "connected",
+        "disconnected", "retrying" (the first failed attempt of a series),
+        "refused" (a second peer turned away), "error".
+    refusal : bytes, optional
+        Server: sent to a second peer before it is closed, while one is served.
+
+    Notes
+    -----
+    A client backs off after every failed connection attempt and after every
+    connection that closed within :data:`STABLE_CONNECTION_S` (a peer that
+    accepts and drops at once): the delay doubles from ``backoff_initial_s``
+    to ``backoff_max_s`` and returns to the start only after a connection that
+    lasted. A server serves one peer at a time; a second one is told so
+    (``refusal``) and closed, never left waiting in the backlog.
     """
 
-    def __init__(self, spec: LinkSpec, on_message, on_event=None):
+    def __init__(self, spec: LinkSpec, on_message, on_event=None, refusal: bytes | None = None):
         self.spec = spec
         self._on_message = on_message
         self._on_event = on_event or (lambda kind, text: None)
+        self._refusal = refusal
         self._sock: socket.socket | None = None
         self._listener: socket.socket | None = None
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.connections = 0
+        self.refused = 0
         self.reconnect_delays: list[float] = []
         self.port = spec.port
         if spec.mode == "server":
             ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
             ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             ls.bind((spec.host, spec.port))
-            ls.listen(1)
+            ls.listen(4)
             ls.settimeout(0.1)
             self._listener = ls
             self.port = ls.getsockname()[1]
@@ -144,7 +163,12 @@ class Link:
             return False
 
     # ------------------------------------------------------------ internals
-    def _close_peer(self) -> None:
+    def _where(self) -> str:
+        if self.spec.mode == "server":
+            return f"server link on port {self.port}"
+        return f"client link to {self.spec.host}:{self.spec.port}"
+
+    def _close_peer(self, why: str = "") -> None:
         sock, self._sock = self._sock, None
         if sock is not None:
             try:
@@ -152,7 +176,7 @@ class Link:
             except OSError:
                 pass
             sock.close()
-            self._on_event("disconnected", f"{self.spec.mode} link on port {self.port}")
+            self._on_event("disconnected", self._where() + (f" ({why})" if why else ""))
 
     def _open(self) -> socket.socket | None:
         if self.spec.mode == "server":
@@ -166,43 +190,83 @@ class Link:
         sock.settimeout(None)
         return sock
 
+    def _back_off(self, delay: float) -> float:
+        """Wait ``delay`` (recorded) and return the next one."""
+        self.reconnect_delays.append(delay)
+        self._stop.wait(delay)
+        return min(2 * delay, self.spec.backoff_max_s)
+
     def _run(self) -> None:
         delay = self.spec.backoff_initial_s
+        failing = False  # a series of failed attempts is reported once
         while not self._stop.is_set():
             try:
                 sock = self._open()
-            except OSError:
-                self.reconnect_delays.append(delay)
-                self._stop.wait(delay)
-                delay = min(2 * delay, self.spec.backoff_max_s)
+            except OSError as exc:
+                if not failing:
+                    self._on_event("retrying", f"cannot connect to {self.spec.host}:{self.spec.port} ({exc}); "
+                                               f"retrying with back-off up to {self.spec.backoff_max_s:g} s")
+                    failing = True
+                delay = self._back_off(delay)
                 continue
             if sock is None:
                 continue
-            delay = self.spec.backoff_initial_s
+            failing = False
             self._sock = sock
             self.connections += 1
-            self._on_event("connected", f"{self.spec.mode} link on port {self.port}")
-            self._read(sock)
-            self._close_peer()
+            opened = time.monotonic()
+            self._on_event("connected", self._where())
+            why = self._read(sock)
+            lasted = time.monotonic() - opened
+            if self.spec.mode == "client" and lasted < STABLE_CONNECTION_S and not self._stop.is_set():
+                why = f"{why}; closed after {lasted:.2f} s: backing off {delay:g} s"
+                self._close_peer(why)
+                delay = self._back_off(delay)
+            else:
+                self._close_peer(why)
+                delay = self.spec.backoff_initial_s
+                if self.spec.mode == "client" and not self._stop.is_set():
+                    delay = self._back_off(delay)
 
-    def _read(self, sock: socket.socket) -> None:
+    def _refuse(self) -> None:
+        """Turn away a second peer while one is served."""
+        try:
+            extra, addr = self._listener.accept()
+        except (socket.timeout, OSError):
+            return
+        try:
+            extra.settimeout(1.0)
+            if self._refusal:
+                extra.sendall(self._refusal)
+            extra.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+        extra.close()
+        self.refused += 1
+        self._on_event("refused", f"a second client ({addr[0]}:{addr[1]}) on port {self.port} was refused: "
+                                  "one client at a time")
+
+    def _read(self, sock: socket.socket) -> str:
+        """Read until the peer closes or the stream is out of step; returns why it ended."""
         reader = StreamReader()
+        watch = [sock] if self._listener is None else [sock, self._listener]
         while not self._stop.is_set() and self._sock is sock:
             try:
-                ready, _, _ = select.select([sock], [], [], 0.1)
-                if not ready:
+                ready, _, _ = select.select(watch, [], [], 0.1)
+                if self._listener is not None and self._listener in ready:
+                    self._refuse()
+                if sock not in ready:
                     continue
                 data = sock.recv(1 << 20)
-            except (OSError, ValueError):
-                return
+            except (OSError, ValueError) as exc:
+                return f"read failed: {exc}"
             if not data:
-                return
+                return "closed by the peer"
             reader.feed(data)
             try:
                 for fields, body in reader.messages():
                     self._on_message(fields, body, time.perf_counter())
             except MalformedMessage as exc:
                 self._on_event("error", f"{exc}; reconnecting")
-                return
-
-
+                return "stream out of step"
+        return "stopped"

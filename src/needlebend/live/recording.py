@@ -24,15 +24,24 @@ log = logging.getLogger(__name__)
 class Recorder:
     """Session folder written by a background thread, flushed after every entry.
 
+    Nothing received or published goes missing without a row that says so:
+    every row is queued (the live path never blocks on the disk); when the
+    writer falls behind by ``max_pending_images`` frames, a received frame is
+    recorded as its ``in IMAGE`` row with ``not recorded: ...`` instead of its
+    pixels, and if ever ``max_rows`` rows wait, further rows are counted and a
+    ``lost`` row with their number is written as soon as the writer catches
+    up (and at :meth:`close`).
+
     Parameters
     ----------
     folder : path
         Created; must not exist or be empty (nothing is overwritten).
     record_images : bool
         Write each received IMAGE as ``images/NNNNNN.mha``.
-    max_queue : int
-        Entries waiting to be written; beyond it entries are dropped and
-        counted (``dropped``) rather than blocking the live path.
+    max_pending_images : int
+        Frames waiting to be written, at most.
+    max_rows : int
+        Entries waiting to be written, at most.
     """
 
     MESSAGE_COLUMNS = ("wall_time_s", "direction", "type", "device", "igtl_timestamp_s", "payload")
@@ -42,14 +51,20 @@ class Recorder:
         "reason",
     )
 
-    def __init__(self, folder, record_images: bool = True, max_queue: int = 1024):
+    def __init__(self, folder, record_images: bool = True, max_pending_images: int = 64, max_rows: int = 1_000_000):
         self.folder = Path(folder)
         if self.folder.exists() and (not self.folder.is_dir() or any(self.folder.iterdir())):
             raise ValueError(f"session folder {str(self.folder)!r} exists and is not empty; choose a new one")
         (self.folder / "images").mkdir(parents=True, exist_ok=True)
         self.record_images = record_images
-        self._q: queue.Queue = queue.Queue(max_queue)
-        self.dropped = 0
+        self.max_pending_images = int(max_pending_images)
+        self.max_rows = int(max_rows)
+        self._q: queue.Queue = queue.Queue()
+        self._lock = threading.Lock()
+        self._pending_images = 0
+        self._lost_unwritten = 0
+        self.lost = 0  # rows that could not be queued (each counted in a ``lost`` row)
+        self.images_not_recorded = 0
         self.images = 0
         self._msg_f = open(self.folder / "messages.csv", "w", newline="")
         self._frm_f = open(self.folder / "frames.csv", "w", newline="")
@@ -63,10 +78,12 @@ class Recorder:
         self._thread.start()
 
     def _put(self, item) -> None:
-        try:
-            self._q.put_nowait(item)
-        except queue.Full:
-            self.dropped += 1
+        if self._q.qsize() >= self.max_rows:
+            with self._lock:
+                self.lost += 1
+                self._lost_unwritten += 1
+            return
+        self._q.put(item)
 
     def message(self, direction: str, mtype: str, device: str, igtl_ts: float, payload: str) -> None:
         self._put(("m", (f"{time.time():.6f}", direction, mtype, device, f"{igtl_ts:.6f}", payload)))
@@ -75,17 +92,38 @@ class Recorder:
         if not self.record_images:
             self.message("in", "IMAGE", device, igtl_ts, "not recorded")
             return
+        with self._lock:
+            behind = self._pending_images >= self.max_pending_images
+            if behind:
+                self.images_not_recorded += 1
+            else:
+                self._pending_images += 1
+        if behind:
+            self.message("in", "IMAGE", device, igtl_ts,
+                         f"not recorded: the recorder is {self.max_pending_images} frames behind")
+            return
         self._put(("i", (device, igtl_ts, frame, matrix_mm, time.time())))
 
     def frame(self, row: dict) -> None:
         self._put(("f", tuple(row.get(c, "") for c in self.FRAME_COLUMNS)))
 
     def close(self, timeout: float = 30.0) -> None:
-        """Write what is queued and close the files."""
-        self._put(None)
+        """Write what is queued and close the files (no temporary image file is left)."""
+        self._q.put(None)
         self._thread.join(timeout)
+        self._write_lost()
         self._msg_f.close()
         self._frm_f.close()
+        for part in (self.folder / "images").glob(".*.part.mha"):
+            part.unlink(missing_ok=True)
+
+    def _write_lost(self) -> None:
+        with self._lock:
+            n, self._lost_unwritten = self._lost_unwritten, 0
+        if n:
+            self._msg.writerow((f"{time.time():.6f}", "lost", "ROWS", "", "", f"{n} rows not recorded: the recorder "
+                                                                             "was behind"))
+            self._msg_f.flush()
 
     def _run(self) -> None:
         while True:
@@ -101,7 +139,17 @@ class Recorder:
                     self._frm.writerow(data)
                     self._frm_f.flush()
                 else:
-                    self._write_image(*data)
+                    with self._lock:
+                        self._pending_images -= 1
+                    try:
+                        self._write_image(*data)
+                    except (OSError, ValueError) as exc:  # the row says so
+                        self._msg.writerow((f"{data[4]:.6f}", "in", "IMAGE", data[0], f"{data[1]:.6f}",
+                                            f"not recorded: {exc}"))
+                        self._msg_f.flush()
+                        raise
+                if self._lost_unwritten:
+                    self._write_lost()
             except (OSError, ValueError) as exc:  # a full disk must not stop the live path
                 log.error("recording failed: %s", exc)
 

@@ -98,6 +98,9 @@ import logging
 import threading
 import time
 from collections import deque
+from dataclasses import dataclass
+
+import pyigtl
 
 from .config import DeviceNames, LiveConfig
 from .guidance import FrameResult, GuidanceCore
@@ -109,6 +112,18 @@ from .wire import MalformedMessage, decode_message, payload_text, ras_matrix
 __all__ = ["DeviceNames", "LiveConfig", "LiveService"]
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class _Pending:
+    """A received frame waiting for the processing thread (``msg`` None: it could not be decoded)."""
+
+    msg: object
+    device: str
+    timestamp: float
+    t_received: float
+    stamp: tuple
+    reason: str = ""
 
 
 class LiveService:
@@ -126,6 +141,9 @@ class LiveService:
         Session folder to record to (new or empty); None records nothing.
     record_images : bool
         Record the received frames too.
+    max_pending_images : int
+        Frames the recorder may be behind before it records a frame's row
+        without its pixels (:class:`~needlebend.live.recording.Recorder`).
 
     Notes
     -----
@@ -133,9 +151,9 @@ class LiveService:
     """
 
     def __init__(self, config: LiveConfig, source: LinkSpec, sink: LinkSpec | None = None, session=None,
-                 record_images: bool = True):
+                 record_images: bool = True, max_pending_images: int = 64):
         self.config = config
-        self.recorder = Recorder(session, record_images) if session is not None else None
+        self.recorder = Recorder(session, record_images, max_pending_images) if session is not None else None
         self.core = GuidanceCore(config)
         self.inputs = Inputs(config)
         self._frames: deque = deque()
@@ -143,11 +161,15 @@ class LiveService:
         self._stop = threading.Event()
         self._stats = {
             "received": 0, "frames_received": 0, "frames_dropped": 0, "malformed": 0, "unknown": 0,
-            "published": 0, "publish_failed": 0, "connections": 0, "disconnects": 0, "ignored_sink": 0,
+            "published": 0, "publish_failed": 0, "connections": 0, "disconnects": 0, "refused": 0, "ignored_sink": 0,
         }
+        self._reset = False
         self.latencies: deque = deque(maxlen=100_000)
         self.events: deque = deque(maxlen=1000)
-        self.source = Link(source, self._on_message, self._on_event)
+        refusal = pyigtl.StringMessage(
+            "held=1; refused=1; reason=another client is being served by this needlebend service: try again later",
+            device_name=config.devices.status).pack()
+        self.source = Link(source, self._on_message, self._on_source_event, refusal=refusal)
         self.sink = Link(sink, self._on_sink_message, self._on_event) if sink is not None else None
         self._worker = threading.Thread(target=self._process_loop, name="needlebend-live", daemon=True)
 
@@ -198,14 +220,44 @@ class LiveService:
 
     # ------------------------------------------------------------ receiving
     def _on_event(self, kind: str, text: str) -> None:
+        """A link event: counted, logged (the console shows it) and recorded."""
         self.events.append((time.time(), kind, text))
         if kind == "connected":
             self._stats["connections"] += 1
         elif kind == "disconnected":
             self._stats["disconnects"] += 1
-        log.info("%s: %s", kind, text)
+        elif kind == "refused":
+            self._stats["refused"] += 1
+        (log.warning if kind in ("error", "refused", "retrying") else log.info)("%s: %s", kind, text)
         if self.recorder is not None:
             self.recorder.message("event", kind.upper(), "", time.time(), text)
+
+    def _on_source_event(self, kind: str, text: str) -> None:
+        if kind == "connected":
+            self._new_peer()
+        self._on_event(kind, text)
+
+    def _new_peer(self) -> None:
+        """A peer connected on the source link (called before its first message is read).
+
+        As a server each client is a new session: its frames get a new
+        estimate, never the previous client's fit. As a client (PLUS restarted,
+        a cable pulled) the estimate goes on, and the log says so.
+        """
+        if self._stats["connections"] == 0:
+            return
+        with self._frames_cv:
+            stale, self._frames = list(self._frames), deque()
+        for f in stale:
+            self._dropped(f, "frame of the previous connection dropped")
+        n = len(self.core.observations)
+        if self.source.spec.mode == "server":
+            self.inputs = Inputs(self.config)
+            self._reset = True
+            log.warning("new client: a new estimate starts (the previous client's %d observations%s are not used)",
+                        n, " and fit" if self.core.identification is not None else "")
+        elif n:
+            log.warning("reconnected: the estimate so far (%d observations) goes on", n)
 
     def _on_sink_message(self, fields, body, t):  # Slicer may send back; record, use nothing
         self._stats["ignored_sink"] += 1
@@ -219,32 +271,44 @@ class LiveService:
     def _on_message(self, fields: dict, body: bytes, t_received: float) -> None:
         self._stats["received"] += 1
         dev, mtype, ts = fields["device_name"], fields["message_type"], fields["timestamp"]
+        is_frame = mtype == "IMAGE" and dev == self.config.devices.image
         try:
             msg = decode_message(fields, body)
         except MalformedMessage as exc:
             self._malformed(str(exc), unknown=str(exc).startswith("unknown message type"))
+            if is_frame:  # answered all the same: the estimate held, with the reason
+                self._queue_frame(_Pending(None, dev, ts, t_received, (False, ""), f"undecodable image: {exc}"))
             return
         rec = self.recorder
-        if mtype == "IMAGE" and dev == self.config.devices.image:
-            self._stats["frames_received"] += 1
-            with self._frames_cv:
-                self._frames.append((msg, t_received))
-                while len(self._frames) > self.config.queue_frames:
-                    old, _ = self._frames.popleft()
-                    self._stats["frames_dropped"] += 1
-                    if rec is not None:
-                        rec.message("drop", "IMAGE", dev, old.timestamp, "stale frame dropped")
-                self._frames_cv.notify()
+        if is_frame:
             if rec is not None:
                 rec.image(dev, ts, msg.image.reshape(msg.image.shape[-2:]), ras_matrix(msg))
+            self._queue_frame(_Pending(msg, dev, ts, t_received, self.inputs.frame_stamp(ts)))
             return
         try:
-            payload = self.inputs.apply(msg, mtype, dev, ts)
+            payload = self.inputs.apply(msg, mtype, dev, ts, t_received)
         except (ValueError, IndexError, TypeError) as exc:
             self._malformed(f"{mtype} {dev!r}: {exc}")
             return
         if rec is not None:
             rec.message("in", mtype, dev, ts, payload)
+
+    def _queue_frame(self, pending: _Pending) -> None:
+        self._stats["frames_received"] += 1
+        stale = []
+        with self._frames_cv:
+            self._frames.append(pending)
+            while len(self._frames) > self.config.queue_frames:
+                stale.append(self._frames.popleft())
+            self._frames_cv.notify()
+        for f in stale:
+            self._dropped(f, "stale frame dropped")
+
+    def _dropped(self, f: _Pending, why: str) -> None:
+        """Count a frame that will not be processed, with its ``drop`` row."""
+        self._stats["frames_dropped"] += 1
+        if self.recorder is not None:
+            self.recorder.message("drop", "IMAGE", f.device, f.timestamp, why)
 
     # ------------------------------------------------------------ processing
     def _process_loop(self) -> None:
@@ -254,23 +318,31 @@ class LiveService:
                     self._frames_cv.wait(0.1)
                 if self._stop.is_set():
                     return
-                msg, t_received = self._frames.pop()  # newest
-                while self._frames:  # anything older is stale
-                    self._frames.popleft()
-                    self._stats["frames_dropped"] += 1
+                pending = self._frames.pop()  # newest
+                stale, self._frames = list(self._frames), deque()  # anything older is stale
+            for f in stale:
+                self._dropped(f, "stale frame dropped")
             try:
-                self._process(msg, t_received)
+                self._process(pending)
             except Exception as exc:  # the service must outlive any one frame
                 log.exception("frame failed")
                 self._on_event("error", f"frame failed: {type(exc).__name__}: {exc}")
 
-    def _process(self, msg, t_received: float) -> None:
+    def _process(self, f: _Pending) -> None:
+        if self._reset:
+            self._reset = False
+            self.core.reset()
         wall = time.time()
-        depth = self.inputs.depth_at(msg.timestamp)
-        result = self.core.process_frame(msg.image, ras_matrix(msg), depth, msg.timestamp, force=self.inputs.force,
-                                         extra_status={"dropped": self._stats["frames_dropped"]})
+        extra = {"dropped": self._stats["frames_dropped"]}
+        if f.msg is None:
+            result = self.core.held_frame(f.timestamp, f.reason, extra_status=extra)
+        else:
+            depth = self.inputs.depth_at(f.timestamp, f.t_received, f.stamp)
+            extra["pairing"] = self.inputs.rule or "none"
+            result = self.core.process_frame(f.msg.image, ras_matrix(f.msg), depth, f.timestamp,
+                                             force=self.inputs.force, extra_status=extra)
         self._publish(result)
-        latency = time.perf_counter() - t_received
+        latency = time.perf_counter() - f.t_received
         self.latencies.append(latency)
         self.core.learn(result)
         if self.recorder is not None:

@@ -161,9 +161,9 @@ def parse_header(raw: bytes) -> dict:
         (fatal) if the type or device name is not text or the body size is absurd.
     """
     version, mtype, dev, sec, frac, size, crc = HEADER.unpack(raw)
-    try:
-        mtype = mtype.decode("ascii").rstrip(" \t\r\n\0")
-        dev = dev.decode("utf-8").rstrip(" \t\r\n\0")
+    try:  # NUL-terminated text: what follows the first NUL is padding, whatever its bytes
+        mtype = mtype.split(b"\0", 1)[0].decode("ascii").rstrip(" \t\r\n")
+        dev = dev.split(b"\0", 1)[0].decode("utf-8").rstrip(" \t\r\n")
     except UnicodeDecodeError:
         raise MalformedMessage("header type or device name is not text: stream out of step", fatal=True) from None
     if not mtype or not mtype.isprintable() or not dev.isprintable():
