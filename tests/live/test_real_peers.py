@@ -8,7 +8,9 @@ overload bursts, a second client, undecodable images, SIGTERM.
 from __future__ import annotations
 
 import logging
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -257,3 +259,93 @@ def test_a_new_client_never_inherits_the_last_fit(truth):
         svc.stop()
     assert st.status["observations"] == "0" and st.status["basis"] == "measured" and st.status["k0"] == "nan"
     assert float(st.status["depth_mm"]) == pytest.approx(30.0)
+
+
+# ---------------------------------------------------------------------- items 7 and 11: the command line
+def _free_port() -> int:
+    import socket as _s
+
+    s = _s.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_serve_shows_link_events_on_the_console_without_recording():
+    import threading
+
+    import click
+    from click.testing import CliRunner
+
+    from needlebend.cli import live as cli_live
+
+    group = click.Group()
+    cli_live.register(group)
+    port = _free_port()
+    out = {}
+
+    def run():
+        out["res"] = CliRunner().invoke(group, ["serve", "--gauge", "18", "--tip-load-n", "1.4", "--listen",
+                                                f"127.0.0.1:{port}", "--no-record", "--duration-s", "1.5"])
+
+    t = threading.Thread(target=run)
+    t.start()
+    try:
+        peer = None
+        end = time.monotonic() + WAIT
+        while peer is None and time.monotonic() < end:
+            try:
+                peer = raw_peer.Peer(port)
+            except OSError:
+                time.sleep(0.05)
+        assert peer is not None
+        peer.send(b"GET / HTTP/1.1\r\n" * 4)  # not OpenIGTLink: a link error
+        assert peer.closed_by_peer()
+        peer.close()
+    finally:
+        t.join(WAIT + 5)
+    res = out["res"]
+    assert res.exit_code == 0, res.output
+    assert "connected: server link on port" in res.output
+    assert "error: header" in res.output and "disconnected: server link" in res.output
+
+
+_SERVE = [sys.executable, "-m", "needlebend.cli", "serve", "--gauge", "18", "--tip-load-n", "1.4", "--depth-axis", "0,1,0"]
+_SRC = str(Path(__file__).resolve().parents[2] / "src")
+
+
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGINT-in-background"])
+def test_serve_stops_cleanly_on_sigterm_and_background_sigint(truth, tmp_path, how):
+    import os
+    import signal
+    import subprocess
+
+    folder = tmp_path / "s"
+    ignore_int = how.startswith("SIGINT")  # a shell's background job starts with SIGINT ignored
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in [_SRC, os.environ.get("PYTHONPATH", "")] if p))
+    child = subprocess.Popen(
+        _SERVE + ["--listen", "127.0.0.1:0", "--session", str(folder)], stderr=subprocess.PIPE, text=True, env=env,
+        preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if ignore_int else None,
+    )
+    try:
+        line = child.stderr.readline()
+        port = int(line.split("listening on 127.0.0.1:")[1].split(";")[0])
+        peer = raw_peer.Peer(port)
+        frames = Frames(seed=27)
+        for j in range(40, 46):
+            peer.send(raw_peer.depth_transform(truth.depth[j]) +
+                      raw_peer.image(frames(truth.tip_lateral[j]), image_matrix(truth.depth[j])))
+            assert peer.receive("NeedlebendStatus") is not None
+        child.send_signal(signal.SIGINT if ignore_int else signal.SIGTERM)
+        _, err = child.communicate(timeout=20)
+        peer.close()
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait(5)
+    assert child.returncode == 0, err
+    assert "frames 6 processed" in err  # the summary
+    session = read_session(folder)
+    assert len(session.frames) == 6 and len(session.images) == 6
+    assert not [p for p in folder.rglob("*") if ".part" in p.name or p.stat().st_size == 0]

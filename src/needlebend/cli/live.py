@@ -6,8 +6,10 @@ here. Bad input exits with code 2 and one ``error: ...`` line.
 
 from __future__ import annotations
 
+import logging
 import math
-import time
+import signal
+import threading
 from datetime import datetime
 from pathlib import Path
 
@@ -17,6 +19,32 @@ from .common import build_needle, finite, in_range, n_links_type, needle_options
 from ..model.lumped import K1_RANGE, LumpedModel
 
 __all__ = ["register"]
+
+
+class _ConsoleHandler(logging.Handler):
+    """The live service's log lines (connects, disconnects, link errors, skipped messages) on stderr."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            click.echo(f"needlebend serve: {record.getMessage()}", err=True)
+        except Exception:  # a closed console must not stop the service
+            self.handleError(record)
+
+
+def _on_signals(stop: threading.Event) -> dict:
+    """SIGTERM and SIGINT both stop ``serve`` cleanly (also when started in the background, where
+    the shell ignores SIGINT); returns the previous handlers. Outside the main thread: nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    previous = {}
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        previous[sig] = signal.signal(sig, lambda signum, frame: stop.set())
+    return previous
+
+
+def _restore_signals(previous: dict) -> None:
+    for sig, h in previous.items():
+        signal.signal(sig, h)
 
 
 def _triple(name: str, text: str | None, n: int):
@@ -146,22 +174,36 @@ def register(group: click.Group) -> None:
             svc = LiveService(cfg, source, sink, session=folder, record_images=not no_images)
         except OSError as exc:
             raise click.UsageError(f"cannot open the link ({exc.strerror or exc})") from None
-        svc.start()
-        where = f"listening on {source.host}:{svc.source.port}" if source.mode == "server" else f"connecting to {host}:{port}"
-        click.echo(f"needlebend serve: {where}; recording to {folder if folder else 'nothing'}; Ctrl-C stops", err=True)
-        started = time.monotonic()
+        stop = threading.Event()
+        handler = _ConsoleHandler()
+        logger = logging.getLogger("needlebend.live")
+        logger.addHandler(handler)
+        level, logger.level = logger.level, logging.INFO
+        previous = _on_signals(stop)
         try:
-            while duration_s is None or time.monotonic() - started < duration_s:
-                time.sleep(0.2)
+            svc.start()
+            where = (f"listening on {source.host}:{svc.source.port}" if source.mode == "server"
+                     else f"connecting to {host}:{port}")
+            click.echo(f"needlebend serve: {where}; recording to {folder if folder else 'nothing'}; "
+                       "Ctrl-C (or SIGTERM) stops", err=True)
+            stop.wait(duration_s)
         except KeyboardInterrupt:
             pass
         finally:
             svc.stop()
+            _restore_signals(previous)
+            logger.removeHandler(handler)
+            logger.level = level
         s = svc.stats
         click.echo(
             f"frames {s['frames_processed']} processed, {s['frames_dropped']} dropped, {s['frames_held']} held; "
-            f"{s['malformed'] + s['unknown']} messages skipped; {s['published']} published", err=True
+            f"{s['malformed'] + s['unknown']} messages skipped; {s['published']} published; "
+            f"{s['refused']} clients refused", err=True
         )
+        rec = svc.recorder
+        if rec is not None:
+            click.echo(f"recorded to {folder}: {rec.images} images ({rec.images_not_recorded} frames without their "
+                       f"pixels: recorder behind), {rec.lost} rows lost", err=True)
 
     @group.command("replay")
     @click.argument("session", type=click.Path(file_okay=False))
