@@ -178,7 +178,8 @@ def register(group: click.Group) -> None:
         handler = _ConsoleHandler()
         logger = logging.getLogger("needlebend.live")
         logger.addHandler(handler)
-        level, logger.level = logger.level, logging.INFO
+        level = logger.level
+        logger.setLevel(logging.INFO)
         previous = _on_signals(stop)
         try:
             svc.start()
@@ -193,7 +194,7 @@ def register(group: click.Group) -> None:
             svc.stop()
             _restore_signals(previous)
             logger.removeHandler(handler)
-            logger.level = level
+            logger.setLevel(level)
         s = svc.stats
         click.echo(
             f"frames {s['frames_processed']} processed, {s['frames_dropped']} dropped, {s['frames_held']} held; "
