@@ -79,13 +79,18 @@ of the needle, where the tip's boundary layer of length 1/β lives (defaults:
 surface crosses uses the exact integral of the linear interpolant over the
 covered part (weights a², 2a − a² of the two nodes, a the covered fraction),
 so the solution is a continuous function of the depth. The unknowns
-(x, y, θ, m, n_x, n_y) at every node give a system with 8 sub- and 8
-super-diagonals, solved by Newton's method with :func:`scipy.linalg.solve_banded`;
-the covered fraction, the anchors of the newly cut tissue and k(x) are
-updated between Newton iterations (a fixed point that converges in 3–5
-iterations from the previous step's solution). The insertion advances in
-internal steps of ``step`` (the cut path is recorded at every step) and
-results are sampled at the requested depths.
+(x, y, θ, m, n_x, n_y) at every node give a band system (6 sub- and 7
+super-diagonals), solved by Newton's method with an analytic Jacobian; the
+residual, the Jacobian and the band LU factorisation are compiled loops
+(:mod:`needlebend.experiments.rod_kernel`; numba, or plain Python without it,
+much slower). Each step starts from the quadratic extrapolation of the last
+three steps' solutions in the depth (the linear one, and plain Newton, are
+the fall-backs), factorises the matrix there and keeps it while the updates
+shrink at least tenfold (one or two iterations per step); the covered
+fractions, the anchors of the newly cut tissue and k(x) are updated at every
+iteration, and the anchors' dependence on the tip enters as a rank-one term.
+The insertion advances in internal steps of ``step`` (the cut path is
+recorded at every step) and results are sampled at the requested depths.
 
 SI units throughout.
 """
@@ -96,10 +101,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_banded
-
 from .._checks import check_in_range, check_nonnegative, check_positive
 from ..model.needle import Needle
+from . import rod_kernel as rk
 
 __all__ = [
     "Insertion",
@@ -110,9 +114,6 @@ __all__ = [
     "steady_curvature",
     "foundation_for_curvature",
 ]
-
-_BAND = 8  # sub- and super-diagonals of the Newton matrix
-
 
 # ---------------------------------------------------------------------- tissue
 @dataclass(frozen=True)
@@ -433,201 +434,76 @@ def _mesh(length: float, st: SolverSettings) -> np.ndarray:
 
 
 class _Rod:
-    """Discrete rod (R1) on a uniform grid; Newton on the banded system."""
+    """Discrete rod (R1) on the mesh: its arrays, and Newton's method in :func:`.rod_kernel.newton`."""
 
     def __init__(self, needle: Needle, tissue: Tissue, settings: SolverSettings, tip_force: str, path_memory: bool):
         self.L = needle.length
         self.ei = needle.flexural_rigidity
-        self.tissue = tissue
         self.st = settings
         self.s = _mesh(self.L, settings)
         self.N = self.s.size - 1
         self.h = np.diff(self.s)
         self.follower = tip_force == "follower"
         self.path_memory = path_memory
-        n = self.N
-        i = np.arange(n)
-        r0 = 3 + 6 * i
-        lc, rc = 6 * i, 6 * (i + 1)  # first unknown of an interval's left and right node
-        X, Y, T, M, NX, NY = range(6)
-        # constant Jacobian entries (per step) and the ones that change with θ and n
-        const = [
-            (r0, lc + X), (r0, rc + X), (r0 + 1, lc + Y), (r0 + 1, rc + Y),
-            (r0 + 2, lc + T), (r0 + 2, rc + T), (r0 + 2, lc + M), (r0 + 2, rc + M),
-            (r0 + 3, lc + M), (r0 + 3, rc + M), (r0 + 4, lc + NX), (r0 + 4, rc + NX),
-            (r0 + 5, lc + NY), (r0 + 5, rc + NY), (r0 + 5, lc + Y), (r0 + 5, rc + Y),
-            (r0 + 5, lc + X), (r0 + 5, rc + X),
-        ]
-        var = [
-            (r0, lc + T), (r0, rc + T), (r0 + 1, lc + T), (r0 + 1, rc + T),
-            (r0 + 3, lc + T), (r0 + 3, rc + T), (r0 + 3, lc + NX), (r0 + 3, rc + NX),
-            (r0 + 3, lc + NY), (r0 + 3, rc + NY), (r0 + 4, lc + T), (r0 + 4, rc + T),
-            (r0 + 5, lc + T), (r0 + 5, rc + T),
-        ]
-        top = 6 * n
-        self.size = 6 * (n + 1)
-        self.const_rows = np.concatenate([a for a, _ in const] + [np.array([0, 1, 2, top + 3, top + 4, top + 5])])
-        self.const_cols = np.concatenate([b for _, b in const] + [np.array([0, 1, 2, top + M, top + NX, top + NY])])
-        self.var_rows = np.concatenate([a for a, _ in var] + [np.array([top + 4, top + 5])])
-        self.var_cols = np.concatenate([b for _, b in var] + [np.array([top + T, top + T])])
-        self.const_band = _BAND + self.const_rows - self.const_cols
-        self.var_band = _BAND + self.var_rows - self.var_cols
-        self.var_vals = np.empty(self.var_rows.size)
+        layers = tissue.layers
+        self.tissue_args = (
+            np.array([ly.start for ly in layers]), np.array([float(ly.foundation_modulus) for ly in layers]),
+            np.array([float(ly.friction) for ly in layers]), float(tissue.transition),
+            np.empty(0) if tissue.modulus_grid is None else tissue.modulus_grid,
+            np.empty(0) if tissue.modulus_factor is None else tissue.modulus_factor,
+        )
+        size = 6 * (self.N + 1)
+        self.work = (
+            np.empty((self.N + 1, 6)),  # per-node tissue state
+            np.empty(size),  # residual
+            np.empty((2 * rk.KL + rk.KU + 1, size), order="F"),  # the Newton matrix in band storage, by column
+            np.zeros(size, dtype=np.int64),  # pivots
+            np.empty(size),  # the rank-one coupling column, then J⁻¹ of it
+            np.empty(size),  # the update
+        )
 
-    # -- foundation weights of each interval's two nodes
-    def _weights(self, x):
-        xl, xr = x[:-1], x[1:]
-        wl = (xl >= 0.0).astype(float)
-        wr = (xr >= 0.0).astype(float)
-        cross = (xl < 0.0) & (xr > 0.0)
-        if np.any(cross):
-            a = xr[cross] / (xr[cross] - xl[cross])
-            wl[cross] = a * a
-            wr[cross] = 2.0 * a - a * a
-        return wl, wr
+    def solve(self, guesses, x_base, path_x, path_y, q, p):
+        """Newton for the clamp at x_base and tip forces q, p, from the first of ``guesses`` that converges.
 
-    def _anchor(self, x, path_x, path_y, x_tip):
-        """Anchors y_p = a + λ·y_tip at the nodes: (a, λ).
-
-        The recorded path is interpolated by three-point (quadratic) Lagrange
-        polynomials, O(Δ³) in the step Δ; the tissue cut in the current step
-        (x beyond the last recorded point) by the quadratic through the last
-        two recorded points and the current tip, whose lateral position y_tip
-        is an unknown (λ is its Lagrange weight). The springs near the tip are
-        stretched by well under a micrometre, so the path's interpolation
-        error matters: a chord (linear interpolation) costs several per cent
-        of the deflection at 1 mm steps, the quadratic a few tenths.
+        Each guess (shape (N+1, 6)) is tried with the kept Newton matrix, then
+        with plain Newton. Returns (z, iterations spent).
         """
-        lam = np.zeros_like(x)
-        a = np.zeros_like(x)
-        if not self.path_memory:
-            return a, lam
-        last = path_x.size - 1
-        inside = x >= 0.0
-        new = inside & (x > path_x[-1]) & (x_tip > path_x[-1])
-        old = inside & ~new
-        if last == 0:
-            if np.any(new):
-                lam[new] = (x[new] - path_x[0]) / (x_tip - path_x[0])
-                a[new] = path_y[0] * (1.0 - lam[new])
-            return a, lam
-        if np.any(old):
-            xo = np.minimum(x[old], path_x[-1])
-            j = np.clip(np.searchsorted(path_x, xo) - 1, 0, last - 1)
-            if last >= 2:
-                j0 = np.clip(j - 1, 0, last - 2)
-                x0, x1, x2 = path_x[j0], path_x[j0 + 1], path_x[j0 + 2]
-                y0, y1, y2 = path_y[j0], path_y[j0 + 1], path_y[j0 + 2]
-                a[old] = (y0 * (xo - x1) * (xo - x2) / ((x0 - x1) * (x0 - x2))
-                          + y1 * (xo - x0) * (xo - x2) / ((x1 - x0) * (x1 - x2))
-                          + y2 * (xo - x0) * (xo - x1) / ((x2 - x0) * (x2 - x1)))
-            else:
-                a[old] = np.interp(xo, path_x, path_y)
-        if np.any(new):
-            xn = x[new]
-            x0, x1, x2 = path_x[-2], path_x[-1], x_tip
-            y0, y1 = path_y[-2], path_y[-1]
-            a[new] = (y0 * (xn - x1) * (xn - x2) / ((x0 - x1) * (x0 - x2))
-                      + y1 * (xn - x0) * (xn - x2) / ((x1 - x0) * (x1 - x2)))
-            lam[new] = (xn - x0) * (xn - x1) / ((x2 - x0) * (x2 - x1))
-        return a, lam
-
-    def solve(self, z, x_base, path_x, path_y, q, p):
-        """Newton from the guess ``z`` (shape (N+1, 6)) for the clamp at x_base, tip forces q, p.
-
-        The residual is exact at every iterate. The Jacobian's x-dependent parts (covered
-        fractions at the entry, k(x), b(x), the anchors' slope) are taken at the guess: the
-        nodes' x change within a step only by the change of foreshortening (µm), and the
-        iteration converges to the exact solution all the same. The anchors of the newly
-        cut tissue follow the tip through a rank-one term.
-        """
-        h, ei, n = self.h, self.ei, self.N
-        hh = 0.5 * h
-        tol = self.st.tolerance
-        path_x = np.asarray(path_x)
-        path_y = np.asarray(path_y)
-
-        def state(x):
-            """x-dependent quantities: covered fractions, k, b, anchors on the recorded path."""
-            xc = np.maximum(x, 0.0)
-            wl, wr = self._weights(x)
-            yp_old, lam = self._anchor(x, path_x, path_y, x[-1])
-            return wl, wr, self.tissue.foundation_modulus(xc), self.tissue.friction(xc), yp_old, lam
-
-        wl, wr, k, b, yp_old, lam = state(z[:, 0])
-        # slope of the anchors along x (the springs move with the nodes' x)
-        slope = np.zeros(n + 1)
-        if self.path_memory and path_x.size > 1:
-            seg = np.clip(np.searchsorted(path_x, z[:, 0]) - 1, 0, path_x.size - 2)
-            slope = (path_y[seg + 1] - path_y[seg]) / (path_x[seg + 1] - path_x[seg])
-            slope[z[:, 0] < 0.0] = 0.0
-        kl, kr = hh * wl * k[:-1], hh * wr * k[1:]  # lateral spring stiffness per interval end
-        bl, br = hh * wl * b[:-1], hh * wr * b[1:]
-        new = lam > 0.0
-        ab0 = np.zeros((2 * _BAND + 1, self.size))
-        ones = np.ones(n)
-        cvals = np.concatenate([
-            -ones, ones, -ones, ones, -ones, ones, -hh / ei, -hh / ei,
-            -ones, ones, -ones, ones, -ones, ones, -kl, -kr,
-            np.where(new[:-1], 0.0, kl * slope[:-1]), np.where(new[1:], 0.0, kr * slope[1:]), np.ones(6),
-        ])
-        ab0[self.const_band, self.const_cols] = cvals
-        # rank-one coupling of the lateral balances to y_tip through the new anchors (Sherman–Morrison)
-        u = np.zeros(self.size)
-        u[3 + 5 : 3 + 6 * n : 6] = kl * lam[:-1] + kr * lam[1:]
-        coupled = bool(np.any(new))
-        j_tip = 6 * n + 1
-        F = np.empty(self.size)
-        r = F[3:-3].reshape(n, 6)
-        vv = self.var_vals
-        for it in range(1, self.st.max_iterations + 1):
-            x, y, th, m, nx, ny = z.T
-            if it > 1:
-                wl, wr, k, b, yp_old, lam = state(x)
-                new = lam > 0.0
-            yp = yp_old + lam * y[-1]
-            c, s_ = np.cos(th), np.sin(th)
-            g = c * ny - s_ * nx
-            fy = -k * (y - yp) - b * s_
-            fx = -b * c
-            r[:, 0] = x[1:] - x[:-1] - hh * (c[:-1] + c[1:])
-            r[:, 1] = y[1:] - y[:-1] - hh * (s_[:-1] + s_[1:])
-            r[:, 2] = th[1:] - th[:-1] - hh * (m[:-1] + m[1:]) / ei
-            r[:, 3] = m[1:] - m[:-1] + hh * (g[:-1] + g[1:])
-            r[:, 4] = nx[1:] - nx[:-1] + hh * (wl * fx[:-1] + wr * fx[1:])
-            r[:, 5] = ny[1:] - ny[:-1] + hh * (wl * fy[:-1] + wr * fy[1:])
-            F[0:3] = (x[0] - x_base, y[0], th[0])
-            ct, st = c[-1], s_[-1]
-            if self.follower:
-                ftx, fty = -q * st - p * ct, q * ct - p * st
-                dfx, dfy = -q * ct + p * st, -q * st - p * ct
-            else:
-                ftx, fty, dfx, dfy = -p, q, 0.0, 0.0
-            F[-3:] = (m[-1], nx[-1] - ftx, ny[-1] - fty)
-            sl, sr, cl, cr = s_[:-1], s_[1:], c[:-1], c[1:]
-            parts = (
-                hh * sl, hh * sr, -hh * cl, -hh * cr,
-                hh * (-sl * ny[:-1] - cl * nx[:-1]), hh * (-sr * ny[1:] - cr * nx[1:]),
-                -hh * sl, -hh * sr, hh * cl, hh * cr,
-                bl * sl, br * sr, -bl * cl, -br * cr,
-            )
-            for j, part in enumerate(parts):
-                vv[j * n:(j + 1) * n] = part
-            vv[-2:] = (-dfx, -dfy)
-            ab = ab0.copy()
-            ab[self.var_band, self.var_cols] = vv
-            if coupled:
-                sol = solve_banded((_BAND, _BAND), ab, np.column_stack([-F, u]), overwrite_ab=True, check_finite=False)
-                dz = sol[:, 0] - sol[:, 1] * (sol[j_tip, 0] / (1.0 + sol[j_tip, 1]))
-            else:
-                dz = solve_banded((_BAND, _BAND), ab, -F, overwrite_ab=True, check_finite=False)
-            dz = dz.reshape(-1, 6)
-            z = z + dz
-            if np.max(np.abs(dz[:, 2])) < tol and np.max(np.abs(dz[:, :2])) < tol * self.L:
-                return z, it
+        spent = 0
+        for guess in guesses:
+            for reuse in (True, False):
+                z = np.array(guess, dtype=float)  # updated in place by the kernel
+                it = rk.newton(
+                    z, self.h, self.ei, self.L, x_base, q, p, self.follower, path_x, path_y, self.path_memory,
+                    *self.tissue_args, self.st.tolerance, self.st.max_iterations, reuse, *self.work,
+                )
+                if it > 0:
+                    return z, spent + it
+                spent += self.st.max_iterations
         raise RuntimeError(
             f"insertion simulator: Newton did not converge in {self.st.max_iterations} iterations at clamp x = {x_base:.6g} m"
         )
+
+
+def _predict(history: list, d: float) -> np.ndarray:
+    """The solution at depth d extrapolated from the last (up to three) solutions: Lagrange in the depth.
+
+    The nodes' x moves with the clamp (exactly linear in d); the shape changes
+    smoothly, so the quadratic predictor leaves an error of the order of the
+    step cubed and Newton needs one or two iterations.
+    """
+    if len(history) == 1:  # from rest: the clamp moves the needle forward
+        guess = history[0][1].copy()
+        guess[:, 0] += d - history[0][0]
+        return guess
+    ds = [h[0] for h in history]
+    guess = np.zeros_like(history[-1][1])
+    for j, (dj, zj) in enumerate(history):
+        weight = 1.0
+        for m, dm in enumerate(ds):
+            if m != j:
+                weight *= (d - dm) / (dj - dm)
+        guess += weight * zj
+    return guess
 
 
 def simulate_insertion(
@@ -678,26 +554,21 @@ def simulate_insertion(
     out = {k: [] for k in ("ax", "lat", "ang", "sx", "sy", "fa", "fl", "mo", "q", "p")}
     s_out = np.linspace(0.0, L, st.shape_points)
     total_it = 0
-    prev_d = 0.0
     q = p = 0.0
-    z_prev = None
+    history: list = []  # the last three solutions and their depths: the predictor of the next step
     for gi, d in enumerate(grid):
         x_base = d - L
         if gi > 0:
-            guess = z.copy()
-            guess[:, 0] += d - prev_d  # the clamp moves the needle forward
-            if z_prev is not None:  # and the shape changes much as it did in the last step
-                ratio = (d - prev_d) / (prev_d - grid[gi - 2])
-                guess += ratio * (z - z_prev - np.array([prev_d - grid[gi - 2], 0, 0, 0, 0, 0]))
+            linear = _predict(history[-2:], d)
             # tip forces of the layer the tip reaches in this step (its previous depth plus the advance)
-            q, p = tissue.tip_forces(float(guess[-1, 0]))
-            z_new, it = rod.solve(guess, x_base, np.asarray(path_x), np.asarray(path_y), q, p)
-            z_prev, z = z, z_new
+            q, p = tissue.tip_forces(float(linear[-1, 0]))
+            guesses = (_predict(history, d), linear) if len(history) == 3 else (linear,)
+            z, it = rod.solve(guesses, x_base, np.asarray(path_x), np.asarray(path_y), q, p)
             total_it += it
             if z[-1, 0] > path_x[-1]:
                 path_x.append(float(z[-1, 0]))
                 path_y.append(float(z[-1, 1]))
-        prev_d = d
+        history = (history + [(d, z)])[-3:]
         if gi in want:
             x, y, th, m, nx, ny = z.T
             out["ax"].append(x[-1] - x_base)

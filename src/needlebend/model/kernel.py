@@ -1,0 +1,127 @@
+"""Which numerical kernel runs the hot loops: numba-compiled, or the plain-Python reference.
+
+The compiled kernels (the lumped model's backward sweep, the simulator's
+residual and Jacobian) are written once as plain loops. :func:`jit` wraps
+such a function so that it is compiled by numba (``cache=True``: compiled
+once per machine and kept on disk next to the source) the first time it is
+*called*, never at import: ``import needlebend`` and the CLI's start do not
+load numba. Where numba is missing or fails, or with the environment
+variable ``NEEDLEBEND_KERNEL=python``, the same function runs as Python.
+
+:func:`kernel_name` says which is in use (``needlebend --version`` prints it)
+without importing numba.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+import os
+import warnings
+
+__all__ = ["jit", "kernel_name", "compiled_available"]
+
+_ENV = "NEEDLEBEND_KERNEL"
+_state: dict = {"numba": None}  # None: not tried yet; False: unavailable; else the numba module
+
+
+def _wanted() -> str:
+    choice = os.environ.get(_ENV, "auto").strip().lower() or "auto"
+    if choice not in ("auto", "numba", "python"):
+        raise ValueError(f"{_ENV} must be 'auto', 'numba' or 'python' (got {choice!r})")
+    return choice
+
+
+def _numba():
+    """The numba module, imported on first need; False when it is unavailable or disabled."""
+    if _state["numba"] is None:
+        if _wanted() == "python":
+            _state["numba"] = False
+        else:
+            try:
+                import numba
+            except Exception:  # not installed, or a broken install: the Python reference runs
+                _state["numba"] = False
+            else:
+                _state["numba"] = numba
+    return _state["numba"]
+
+
+def compiled_available() -> bool:
+    """True when the compiled kernels will be used (numba importable and not disabled); loads nothing."""
+    if _state["numba"] is not None:
+        return _state["numba"] is not False
+    return _wanted() != "python" and importlib.util.find_spec("numba") is not None
+
+
+def kernel_name() -> str:
+    """``"numba <version>"`` when the compiled kernels are in use, else ``"python"``; imports nothing heavy."""
+    if not compiled_available():
+        return "python"
+    numba = _state["numba"]
+    if numba:
+        return f"numba {numba.__version__}"
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"numba {version('numba')}"
+    except PackageNotFoundError:
+        return "numba"
+
+
+_registry: dict[str, list] = {}  # module name -> its @jit functions, compiled together
+
+
+def _compile_module(module: str):
+    """Compile every @jit function of ``module`` and bind the compiled ones in its namespace.
+
+    Binding them there is what lets compiled functions call each other (numba
+    resolves a callee from the caller's globals). Returns False without numba.
+    """
+    numba = _numba()
+    if not numba:
+        return False
+    fns = _registry[module]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", category=numba.NumbaWarning)  # e.g. an unwritable cache
+            compiled = {fn.__name__: numba.njit(cache=True, nogil=True)(fn) for fn in fns}
+    except Exception:  # pragma: no cover - a numba that cannot compile here: Python for good
+        _state["numba"] = False
+        return False
+    for fn in fns:
+        fn.__globals__[fn.__name__] = compiled[fn.__name__]
+    return compiled
+
+
+def jit(fn):
+    """``fn`` compiled by numba (nopython, cached on disk) on the first call of a function of its module.
+
+    Without numba (or if compiling fails) ``fn`` runs as Python. The wrapper
+    keeps ``fn`` as ``.py_func``.
+    """
+    _registry.setdefault(fn.__module__, []).append(fn)
+    target = None
+
+    @functools.wraps(fn)
+    def call(*args):
+        nonlocal target
+        if target is None:
+            compiled = _compile_module(fn.__module__)
+            target = compiled[fn.__name__] if compiled else fn
+            if compiled:
+                try:
+                    return target(*args)
+                except numba_errors():  # typing failed for these arguments: Python for good
+                    _state["numba"] = False
+                    target = fn
+        return target(*args)
+
+    call.py_func = fn
+    return call
+
+
+def numba_errors():
+    """The exception classes numba raises when it cannot compile (lazy: numba is imported only when used)."""
+    numba = _state["numba"]
+    return (numba.core.errors.NumbaError,) if numba else ()
