@@ -9,6 +9,8 @@ Layout
       insertions/<id>.csv        one table per insertion (path given in metadata)
       axial/<id>.csv             optional: axial force through a thin sample (tip-load identification)
       truth/<id>.npz             optional: simulated needle shapes (simulated datasets)
+      shapes/<id>.csv            optional: measured needle shapes, 2-D or 3-D points per depth
+                                 (:mod:`needlebend.experiments.shape_files`; the reference ``axis``)
       images/<id>/...            optional: image sequences referenced from the tables (metadata ``images``)
 
 ``metadata.json`` is validated by the JSON Schema shipped with the package
@@ -130,6 +132,9 @@ class InsertionData:
     truth_path : Path or None
     rows : ndarray of int
         Spreadsheet row of each frame.
+    shapes : tuple of MeasuredShape
+        The insertion's measured needle shapes in the bending plane
+        (:mod:`needlebend.experiments.shape_files`), in increasing depth; empty without a shape file.
     """
 
     id: str
@@ -149,6 +154,7 @@ class InsertionData:
     image_frames: Mapping[str, list] = field(default_factory=dict)
     truth_path: Path | None = None
     rows: np.ndarray | None = None
+    shapes: tuple = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -193,6 +199,18 @@ class Dataset:
         return float(probe["plane_depth_mm"]) * 1e-3
 
     @property
+    def axis(self):
+        """The dataset's reference axis (:class:`needlebend.model.observations.ReferenceAxis`, SI), or None."""
+        from .shape_files import axis_of
+
+        return axis_of(self.metadata, {})
+
+    @property
+    def instrument(self) -> str:
+        """The camera or probe kind that measured the tip deflection (metadata ``measurement.instrument``), or ""."""
+        return str(self.metadata["measurement"].get("instrument", ""))
+
+    @property
     def final_depth(self) -> float:
         """m: metadata's final_depth_mm, else the deepest frame."""
         if "final_depth_mm" in self.metadata:
@@ -216,12 +234,16 @@ class InsertionTable:
         recording.
     truth : mapping, optional
         Arrays saved to ``truth/<id>.npz`` (names with units, e.g. ``lateral_mm``).
+    shapes : mapping, optional
+        Columns of ``shapes/<id>.csv`` (:mod:`needlebend.experiments.shape_files`): ``depth_mm`` and
+        ``axial_mm``, ``lateral_mm`` or ``x_mm``, ``y_mm``[, ``z_mm``], one row per point.
     """
 
     id: str
     columns: Mapping[str, object]
     axial: Mapping[str, np.ndarray] | None = None
     truth: Mapping[str, np.ndarray] | None = None
+    shapes: Mapping[str, np.ndarray] | None = None
 
 
 def validate(root) -> list[Problem]:
@@ -244,7 +266,7 @@ def load(root) -> Dataset:
     nd = meta["needle"]
     needle = Needle(nd["length_mm"] * 1e-3, nd["youngs_modulus_gpa"] * 1e9, nd["outer_radius_mm"] * 1e-3, nd["inner_radius_mm"] * 1e-3)
     out = []
-    for ins, (values, images, lines), axial in parsed:
+    for ins, (values, images, lines), axial, shapes in parsed:
         def col(name, scale):
             return values[name] * scale if name in values else None
 
@@ -267,6 +289,7 @@ def load(root) -> Dataset:
                 us_tip_deflection=col("us_tip_deflection_mm", 1e-3),
                 camera_tip_deflection=col("camera_tip_deflection_mm", 1e-3),
                 image_frames={k: [None if p is None else p[1] for p in v] for k, v in images.items()},
+                shapes=tuple(shapes) if shapes is not None else (),
             )
         )
     return Dataset(root, meta, needle, tuple(out))
@@ -369,6 +392,9 @@ def write(root, metadata: Mapping, insertions: Sequence[InsertionTable], *, forc
         if ins.axial is not None:
             entry["axial_force_table"] = f"axial/{ins.id}.csv"
             _write_table(root / entry["axial_force_table"], ins.axial)
+        if ins.shapes is not None:
+            entry["shapes"] = f"shapes/{ins.id}.csv"
+            _write_table(root / entry["shapes"], ins.shapes)
         if ins.truth is not None:
             entry["truth"] = f"truth/{ins.id}.npz"
             (root / "truth").mkdir(parents=True, exist_ok=True)

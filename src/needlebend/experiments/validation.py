@@ -164,7 +164,7 @@ def _check_metadata(meta) -> list[Problem]:
             out.append(Problem("metadata.json", f"duplicates insertions[{seen[ins['id']]}].id {ins['id']!r}; ids must be unique",
                                column=f"insertions[{i}].id"))
         seen.setdefault(ins["id"], i)
-        for key in ("table", "axial_force_table", "truth"):
+        for key in ("table", "axial_force_table", "truth", "shapes"):
             if key in ins and not inside(ins[key]):
                 out.append(Problem("metadata.json", f"must be a relative path inside the dataset folder (got {ins[key]!r})",
                                    column=f"insertions[{i}].{key}"))
@@ -172,6 +172,15 @@ def _check_metadata(meta) -> list[Problem]:
         if img.get("plane_depth_mm", 0.0) > length:
             out.append(Problem("metadata.json", f"must be <= needle.length_mm = {length:g} (got {img['plane_depth_mm']:g})",
                                column=f"images.{key}.plane_depth_mm"))
+    for where, block in [("axis", meta.get("axis"))] + [(f"insertions[{i}].axis", ins.get("axis"))
+                                                       for i, ins in enumerate(meta["insertions"])]:
+        if block is None:
+            continue
+        if len(block["entry_mm"]) != len(block["direction"]):
+            out.append(Problem("metadata.json", f"must have as many coordinates as entry_mm ({len(block['entry_mm'])}; "
+                               f"got {len(block['direction'])})", column=f"{where}.direction"))
+        elif not any(block["direction"]):
+            out.append(Problem("metadata.json", "must be a non-zero vector (got all zeros)", column=f"{where}.direction"))
     if any("axial_force_table" in ins for ins in meta["insertions"]) and "thin_sample" not in meta:
         out.append(Problem("metadata.json", "is required when an insertion has an axial_force_table (thickness_mm of the sample)",
                            column="thin_sample"))
@@ -426,7 +435,13 @@ def scan(root) -> tuple[list[Problem], dict | None, list]:
             probs += p
         if "truth" in ins:
             probs += _validate_truth(root, ins["truth"])
-        parsed.append((ins, table, axial))
+        shapes = None
+        if "shapes" in ins:
+            from .shape_files import read_shapes
+
+            p, shapes = read_shapes(root, ins["shapes"], meta, ins, Problem, _read_rows)
+            probs += p
+        parsed.append((ins, table, axial, shapes))
     return probs, meta, parsed
 
 
