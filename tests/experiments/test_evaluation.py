@@ -155,7 +155,7 @@ def test_end_to_end_numbers_within_bounds(gelatin):
     assert ev.virtual_sensor[-1].mean_abs_deflection == pytest.approx(abs(truth120), rel=1e-9)
     assert all(r.mae < 2e-3 for r in ev.virtual_sensor)
     comp = {r.method: r for r in ev.comparison}
-    assert set(comp) == set("abcde") and all(r.n == 2 for r in comp.values())
+    assert set(comp) == set("abcdefg") and all(r.n == 2 for r in comp.values())
     assert all(r.max.mean < 3e-3 for r in comp.values())
     assert sum("future_mean" in r.best for r in comp.values()) == 1
 
@@ -282,7 +282,7 @@ def test_report_tables_parse_with_one_cell_per_header_cell(gelatin, tmp_path):
     _, ev = gelatin
     out = write_report(ev, tmp_path / "rep", command="needlebend evaluate 'a|b' --out rep")
     page = _Tables((out / "report.html").read_text())
-    assert len(page.tables) == 8  # measured, Fig. 11, Fig. 12 and its thresholds, Table II, §VII, Table I, side by side
+    assert len(page.tables) == 9  # measured, Fig. 11, baselines, Fig. 12 and its thresholds, Table II, §VII, Table I, side by side
     for t in page.tables:
         assert t["rows"], t["head"]
         for r in t["rows"]:
@@ -299,3 +299,96 @@ def test_report_tables_parse_with_one_cell_per_header_cell(gelatin, tmp_path):
     tokens = MarkdownIt("commonmark").enable("table").parse((out / "report.md").read_text())
     n_tables = sum(t.type == "table_open" for t in tokens)
     assert n_tables == len(page.tables)
+
+
+# ---------------------------------------------------------------------- depths from the data, baselines, shapes
+def test_settings_from_a_140_mm_dataset_are_the_papers(tmp_path):
+    """Rossa et al.'s D = 80 mm, sweep 30:140:5, Table II from 50 mm; Lehmann et al.'s Table I at 60, 120 mm."""
+    from needlebend.experiments.evaluation import settings_for
+
+    st = settings_for(dataset.load(_lumped_dataset(tmp_path / "e", n=1)))
+    assert st.sampled_depth == pytest.approx(0.08) and st.table2_min_depth == pytest.approx(0.05)
+    assert st.table1_depths == pytest.approx((0.06, 0.12))
+    assert st.sweep == pytest.approx(np.arange(30, 141, 5) * 1e-3)
+    # a given part of the sweep is kept, the rest from the data
+    st = settings_for(dataset.load(_lumped_dataset(tmp_path / "f", n=1)), EvaluationSettings(sweep_start=0.1))
+    assert st.sweep == pytest.approx([0.1, 0.105, 0.11, 0.115, 0.12, 0.125, 0.13, 0.135, 0.14])
+
+
+def test_arc_and_power_law_baselines_by_hand():
+    from needlebend.experiments.baselines import arc, power_exponent, power_law, shape_errors
+
+    b = arc(0.08, 0.002)  # R = (0.08² + 0.002²) / 0.004 = 1.601 m
+    r = (0.08**2 + 0.002**2) / 0.004
+    assert b.lateral([0.0, 0.04, 0.08]) == pytest.approx([0.0, r - math.sqrt(r * r - 0.04**2), 0.002], rel=1e-12)
+    assert arc(0.08, -0.002).lateral([0.08])[0] == pytest.approx(-0.002)
+    assert math.isnan(arc(0.01, 0.005).lateral([0.2])[0])  # beyond the radius the arc turns back
+    assert power_law(0.08, 0.002, 2.0).lateral([-0.01, 0.04, 0.16]) == pytest.approx([0.0, 0.0005, 0.008])
+    d = np.array([0.0, 0.02, 0.04, 0.08])
+    assert power_exponent(d, 3.0 * d**1.7) == pytest.approx(1.7)
+    assert math.isnan(power_exponent([0.02], [0.001]))
+    e = shape_errors([1.0, 2.0, 4.0], [0.0, 1.0, 2.0], [1.0, 1.0, 1.0])
+    assert (e.rms, e.max, e.tip) == pytest.approx((math.sqrt(10 / 3), 3.0, 3.0))
+
+
+def test_baselines_on_the_lumped_models_own_data(tmp_path):
+    """The lumped model reproduces its own paths; the baselines are scored on the same splits and are worse."""
+    ev = evaluate(dataset.load(_lumped_dataset(tmp_path / "e")), EvaluationSettings(sweep_start=0.05, sweep_step=0.045))
+    rows = {r.method: r for r in ev.baselines}
+    assert set(rows) == {"lumped", "arc", "power law"} and all(r.n == 3 for r in rows.values())
+    assert rows["arc"].future_mean.mean > 1e-5 and rows["power law"].future_mean.mean > 0
+    comp = {r.method: r for r in ev.comparison}
+    assert comp["f"].n == comp["g"].n == 2  # the baselines on the comparison's insertions too
+    # one power law exponent from the others: all three insertions are equal, so it is the true path's log slope
+    assert all(r.power_max_error.n == 3 for r in ev.fig12.rows)
+
+
+def _shape_lab(root, n_insertions=1, forces=False):
+    """A 90 mm needle measured by a stereo camera at 75–90 mm (3-D shapes in a tilted frame), no truth."""
+    from test_shape_files import META as SMETA, in_3d, model_shapes
+
+    u = np.array([0.0, 0.6, 0.8])
+    n = np.array([1.0, 0.0, 0.0])
+    tables = []
+    for i in range(n_insertions):
+        truth = model_shapes(k0=2000.0 * (1 + 0.1 * i))
+        cols = {"depth_mm": np.array([s[0] for s in truth]) * 1e3, "tip_deflection_mm": np.array([s[2][-1] for s in truth]) * 1e3}
+        if forces:
+            cols.update(force_y_n=np.full(4, -0.01), moment_x_nm=np.full(4, -0.001))
+        tables.append(dataset.InsertionTable(f"{i + 1:02d}", cols, shapes=in_3d(truth, np.zeros(3), u, n)))
+    meta = dict(SMETA, axis={"entry_mm": [0.0, 0.0, 0.0], "direction": list(u)})
+    return dataset.write(root, meta, tables)
+
+
+def test_a_90_mm_needle_with_shapes_only_evaluates_and_says_what_did_not_run(tmp_path):
+    ds = dataset.load(_shape_lab(tmp_path / "lab"))
+    ev = evaluate(ds)
+    st = ev.settings
+    assert ds.final_depth == pytest.approx(0.09)
+    assert st.sampled_depth == pytest.approx(0.075)  # the measured depth nearest 4/7 · 90 = 51 mm
+    assert st.sweep == pytest.approx([0.075, 0.08, 0.085, 0.09])  # fewer measured depths than the grid: those
+    assert not ev.failures_of("fig11")
+    reasons = {k.protocol: k.reason for k in ev.skipped}
+    assert "one insertion" in reasons["transfer"] and "one insertion" in reasons["comparison"]
+    assert "no force_y_n and moment_x_nm columns" in reasons["virtual_sensor"]
+    assert "shapes" not in reasons and "fig12" not in reasons
+    # the lumped model's shapes are its own: reproduced from one image up to the one-image ambiguity (µm); the arc is not
+    rows = {r.method: r for r in ev.shapes}
+    assert rows["lumped"].n == 4 and rows["lumped"].rms.mean < 2e-5 and rows["lumped"].tip.mean < 2e-5
+    assert rows["arc"].n == 4 and rows["arc"].rms.mean > rows["lumped"].rms.mean
+    assert rows["power law"].n == 0  # one insertion: no exponent from the others
+    assert ev.shape_out_of_plane_rms < 1e-9
+    out = write_report(ev, tmp_path / "rep")
+    md = (out / "report.md").read_text()
+    assert md.count("*Not run:*") >= 3 and "one insertion" in md and "Shapes — predicted against measured" in md
+    page = _Tables((out / "report.html").read_text())
+    for t in page.tables:
+        assert all(len(r) == len(t["head"]) for r in t["rows"])
+
+
+def test_too_few_depths_is_said(tmp_path):
+    d = np.array([0.0, 60.0, 70.0])
+    root = dataset.write(tmp_path / "e", META, [dataset.InsertionTable(str(i), {"depth_mm": d, "tip_deflection_mm": 1e-4 * d**2})
+                                                for i in (1, 2)])
+    ev = evaluate(dataset.load(root), EvaluationSettings(sweep_start=0.07, sweep_stop=0.07, sweep_step=0.005))
+    assert "too few depths" in ev.skipped_reason("fig12") and "Fig. 12 needs 2" in ev.skipped_reason("fig12")

@@ -4,7 +4,7 @@
 
     needlebend simulate --preset gelatin --insertions 10 --out DATASET [--images] [--seed 1] [--force]
     needlebend check DATASET
-    needlebend evaluate DATASET --out REPORT/ [--sampled-depth-mm 80] [--force]
+    needlebend evaluate DATASET --out REPORT/ [--sampled-depth-mm D] [--sweep-mm START:STOP:STEP] [--force]
     needlebend demo-chain [--plot out/chain.png] [--force] [--json] [--preset biological] [--seed 1]
                           [--sampled-depth-mm 40] [--dataset DIR]
 
@@ -109,14 +109,19 @@ def check_cmd(dataset):
 
 @click.command("evaluate")
 @click.argument("dataset", type=str)
-@click.option("--out", "out", type=str, required=True, help="Report folder to create.")
-@click.option("--sampled-depth-mm", type=float, default=80.0, show_default=True, help="Sampled depth D of Fig. 11 and the comparison.")
-@click.option("--sweep-mm", type=str, default="30:140:5", show_default=True, help="Fig. 12 sampled depths START:STOP:STEP, mm.")
+@click.option("--out", "out", type=str, required=True, help="Report folder to create (not the dataset nor inside it).")
+@click.option("--sampled-depth-mm", type=float, default=None,
+              help="Sampled depth D of Fig. 11, the baselines and the comparison, mm [default: the measured depth nearest "
+                   "4/7 of the final depth, 80 mm of 140].")
+@click.option("--sweep-mm", type=str, default=None,
+              help="Fig. 12 sampled depths START:STOP:STEP, mm [default: 3/14 to 14/14 of the final depth by 1/28, "
+                   "30:140:5 for 140 mm, or the measured depths when fewer].")
 @click.option("--reference", type=click.Choice(["auto", "truth", "measured"]), default="auto", show_default=True,
               help="Errors against the truth (if the dataset has it) or the measurement.")
 @click.option("--tip-load-n", type=float, default=None, help="Tip load Q, N (default: from the thin-sample recordings).")
 @click.option("--n-links", type=n_links_type(), default=50, show_default=True, help="Number of rigid links of the lumped model.")
-@click.option("--scheme", type=click.Choice(["hencky", "paper"]), default="hencky", show_default=True)
+@click.option("--scheme", type=click.Choice(["hencky", "paper"]), default="hencky", show_default=True,
+              help="Discretisation of the lumped model (docs/method.md).")
 @click.option("--force", is_flag=True, help="Replace the report in a non-empty --out folder.")
 def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n, n_links, scheme, force):
     """Run the papers' evaluation protocol and write a Markdown + HTML report."""
@@ -129,23 +134,26 @@ def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n
         raise click.UsageError(f"{dataset}: {exc}") from None
     length_mm = d.needle.length * 1e3
     final_mm = d.final_depth * 1e3
-    if not (math.isfinite(sampled_depth_mm) and 0 < sampled_depth_mm <= final_mm):
+    if sampled_depth_mm is not None and not (math.isfinite(sampled_depth_mm) and 0 < sampled_depth_mm <= final_mm):
         raise click.UsageError(f"--sampled-depth-mm must be in (0, {final_mm:g}] mm, the final depth (got {sampled_depth_mm:g})")
-    try:
-        a, b, c = (float(x) for x in sweep_mm.split(":"))
-    except ValueError:
-        raise click.UsageError(f"--sweep-mm must be START:STOP:STEP in mm, e.g. 30:140:5 (got {sweep_mm!r})") from None
-    if not (all(math.isfinite(v) for v in (a, b, c)) and 0 < a <= b <= length_mm and c > 0):
-        raise click.UsageError(f"--sweep-mm needs 0 < START <= STOP <= {length_mm:g} mm and STEP > 0 (got {sweep_mm!r})")
-    if (b - a) / c + 1 > MAX_SWEEP_DEPTHS:
-        raise click.UsageError(f"--sweep-mm STEP must be in [{(b - a) / (MAX_SWEEP_DEPTHS - 1):g}, inf) mm for {a:g}:{b:g}, "
-                               f"at most {MAX_SWEEP_DEPTHS} sampled depths (got {c:g})")
+    sweep = {}
+    if sweep_mm is not None:
+        try:
+            a, b, c = (float(x) for x in sweep_mm.split(":"))
+        except ValueError:
+            raise click.UsageError(f"--sweep-mm must be START:STOP:STEP in mm, e.g. 30:140:5 (got {sweep_mm!r})") from None
+        if not (all(math.isfinite(v) for v in (a, b, c)) and 0 < a <= b <= length_mm and c > 0):
+            raise click.UsageError(f"--sweep-mm needs 0 < START <= STOP <= {length_mm:g} mm and STEP > 0 (got {sweep_mm!r})")
+        if (b - a) / c + 1 > MAX_SWEEP_DEPTHS:
+            raise click.UsageError(f"--sweep-mm STEP must be in [{(b - a) / (MAX_SWEEP_DEPTHS - 1):g}, inf) mm for {a:g}:{b:g}, "
+                                   f"at most {MAX_SWEEP_DEPTHS} sampled depths (got {c:g})")
+        sweep = {"sweep_start": a * 1e-3, "sweep_stop": b * 1e-3, "sweep_step": c * 1e-3}
     if tip_load_n is not None and not (math.isfinite(tip_load_n) and 0 < tip_load_n <= 1000):
         raise click.UsageError(f"--tip-load-n must be in (0, 1000] N (got {tip_load_n:g})")
     if reference == "truth" and any(ins.true_tip_deflection is None for ins in d.insertions):
         raise click.UsageError("--reference truth needs the column true_tip_deflection_mm in every insertion table")
     folder = _out_folder(out, force, inputs=(dataset,))
-    st = EvaluationSettings(sampled_depth=sampled_depth_mm * 1e-3, sweep_start=a * 1e-3, sweep_stop=b * 1e-3, sweep_step=c * 1e-3,
+    st = EvaluationSettings(sampled_depth=None if sampled_depth_mm is None else sampled_depth_mm * 1e-3, **sweep,
                             n_links=n_links, scheme=scheme, reference=reference, tip_load=tip_load_n)
     console = Console(stderr=True)
     with _progress(console, "evaluating") as bar:
@@ -154,17 +162,20 @@ def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n
             ev = evaluate(d, st, progress=lambda done, total: bar.update(task, completed=done, total=total))
         except ValueError as exc:
             raise click.UsageError(str(exc).splitlines()[0]) from None
-    command = (f"needlebend evaluate {shlex.quote(dataset)} --out {shlex.quote(out)} --sampled-depth-mm {sampled_depth_mm:g} "
-               f"--sweep-mm {sweep_mm} --reference {reference} --n-links {n_links} --scheme {scheme}"
+    command = (f"needlebend evaluate {shlex.quote(dataset)} --out {shlex.quote(out)}"
+               + (f" --sampled-depth-mm {sampled_depth_mm:g}" if sampled_depth_mm is not None else "")
+               + (f" --sweep-mm {shlex.quote(sweep_mm)}" if sweep_mm is not None else "")
+               + f" --reference {reference} --n-links {n_links} --scheme {scheme}"
                + (f" --tip-load-n {tip_load_n:g}" if tip_load_n is not None else "") + (" --force" if force else ""))
     try:
         write_report(ev, folder, force=force, command=command, dataset_path=str(dataset))
     except FileExistsError as exc:
         raise click.UsageError(str(exc)) from None
     below = ev.fig12.depth_below
-    click.echo(f"report written to {folder / 'report.md'} (and report.html): Q = {ev.tip_load:.4g} N, reference {ev.reference}; "
-               f"error < 2 mm from D = {below('max_error', 2e-3) * 1e3:g} mm, "
-               f"< 1 mm from D = {below('max_error', 1e-3) * 1e3:g} mm")
+    click.echo(f"report written to {folder / 'report.md'} (and report.html): Q = {ev.tip_load:.4g} N, reference {ev.reference}, "
+               f"D = {ev.settings.sampled_depth * 1e3:g} mm; error < 2 mm from D = {below('max_error', 2e-3) * 1e3:g} mm, "
+               f"< 1 mm from D = {below('max_error', 1e-3) * 1e3:g} mm"
+               + (f"; not run: {', '.join(k.protocol for k in ev.skipped)}" if ev.skipped else ""))
 
 
 @click.command("demo-chain")

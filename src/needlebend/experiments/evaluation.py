@@ -24,15 +24,20 @@ inserted depths, which is what its Fig. 11 row 3 shows.)
 
 The protocols
 -------------
+Depths come from the data (:mod:`needlebend.experiments.evaluation_settings`):
+D = 80 mm, the sweep 30 … 140 mm and Table II from 50 mm are Rossa et al.'s
+fractions of their 140 mm final depth, applied to the dataset's own.
+
 ``fig11``
-    Sampled depth D (80 mm): per insertion, identify (k0, k1) from the one
+    Sampled depth D (80 mm of 140): per insertion, identify (k0, k1) from the one
     measured deflection at D by the paper's pattern search (Algorithm 1, eq. 14),
     predict the whole path (past and future), error versus depth; the mean and
     standard deviation of the error over the insertions; the identified
     needle–tissue stiffness K + T_k along the needle.
 ``fig12``
-    D swept over 30 … 140 mm (5 mm steps): per D, ε_v, ε_d, ε_end with their
-    standard deviations over insertions; the smallest D from which on ε_v
+    D swept over 30 … 140 mm (5 mm steps; or the measured depths when fewer):
+    per D, ε_v, ε_d, ε_end with their standard deviations over insertions,
+    and ε_v of the two baselines from the same image; the smallest D from which on ε_v
     (and ε_d) stays below 2 mm and below 1 mm, also as a fraction of d_end.
 ``table2``
     Over the sweep's D >= 50 mm and all insertions (the paper: "for a depth
@@ -57,10 +62,21 @@ The protocols
     for z_p <= d <= D — the lumped model's shaft position at the plane against
     ``probe_deflection_mm``;
     (d) least squares on the following probe's tip frames 10 mm <= d <= D;
-    (e) the virtual sensor, model 3 (no image at all).
+    (e) the virtual sensor, model 3 (no image at all);
+    (f), (g) the baselines below from the one image at D.
     Errors split into the past (0 < d <= D) and the future (D < d <= d_end),
     and at d_end; the best method per column is marked.
 
+``baselines``
+    Every insertion from its one image at D by the lumped model (as Fig. 11),
+    a circular arc through the entry and the tip, and a power law with the
+    exponent from the other insertions (:mod:`needlebend.experiments.baselines`),
+    errors split at D: what the model adds over simple geometry.
+``shapes``
+    Where insertions have measured shapes (:mod:`needlebend.experiments.shape_files`):
+    per shape, the RMS and largest lateral distance between the predicted and
+    measured shaft at the measured points and the tip error, for the same
+    three estimators from the one image at D.
 ``measurement``
     Where the dataset has the truth: each measured deflection column
     (``tip_deflection_mm``, ``us_tip_deflection_mm``, ``camera_tip_deflection_mm``
@@ -74,6 +90,8 @@ The protocols
 A failed identification (an observation that no k0 can reach, e.g. a noisy
 deflection <= 0 at a shallow depth; a missing frame) is counted, not hidden:
 its errors are NaN and every statistic reports how many insertions it used.
+A protocol that cannot run (one insertion, no force/moment columns, too few
+depths, no shapes) is listed in :attr:`Evaluation.skipped` with the reason.
 """
 
 from __future__ import annotations
@@ -90,14 +108,18 @@ from ..sensing.recordings import savgol
 from ..sensing.tip_load import identify_tip_load
 from ..sensing.virtual_sensor import estimate_tip_deflection
 from .dataset import Dataset
-from .evaluation_results import (COMPARISON_COLUMNS, COMPARISON_METHODS, ComparisonRow, Evaluation, Failure, Fig11,
-                                 Fig11Insertion, Fig12, Fig12Row, Table2, ThresholdDepth, Transfer, TransferRow,
-                                 VirtualSensorRow)
+from .baselines import Baseline, arc, power_exponent, power_law, shape_errors
+from .evaluation_settings import MAX_SWEEP_DEPTHS, EvaluationSettings, measured_depths, settings_for
+from .evaluation_results import (BASELINE_METHODS, COMPARISON_COLUMNS, COMPARISON_METHODS, ComparisonRow, Evaluation,
+                                 Failure, Fig11, Fig11Insertion, Fig12, Fig12Row, ShapeRow, Skipped, Table2,
+                                 ThresholdDepth, Transfer, TransferRow, VirtualSensorRow)
 from .measurement import measurement_errors
 from .metrics import PathErrors, errors_of_path, min_depth_below, summarize, table_one
 
-__all__ = [
+__all__ = [  # the settings and row types are re-exported: one import for a user
     "MAX_SWEEP_DEPTHS",
+    "measured_depths",
+    "settings_for",
     "COMPARISON_METHODS",
     "ComparisonRow",
     "Evaluation",
@@ -115,78 +137,6 @@ __all__ = [
     "evaluate",
     "reference_of",
 ]
-
-
-#: At most this many sampled depths in Fig. 12's sweep (each costs one pattern search per insertion).
-MAX_SWEEP_DEPTHS = 1000
-
-
-@dataclass(frozen=True)
-class EvaluationSettings:
-    """Settings of :func:`evaluate` (all recorded in the report).
-
-    Attributes
-    ----------
-    sampled_depth : float
-        D of Fig. 11 and of the comparison, m.
-    sweep_start, sweep_stop, sweep_step : float
-        Fig. 12's sampled depths, m.
-    table2_min_depth : float
-        Table II averages over sampled depths >= this, m.
-    n_links : int
-    scheme : str
-        Lumped model (:class:`needlebend.LumpedModel`).
-    reference : {"auto", "truth", "measured"}
-    tip_load : float or None
-        Q, N; None: from the thin-sample recordings, else metadata ``tissue.tip_load_n``.
-    thresholds : tuple of float
-        Error thresholds of Fig. 12, m.
-    observation_window : float
-        A missing frame at D is replaced by the nearest measured frame within this, m.
-    calibration_min_depth : float
-        Frames used by least-squares calibrations start here, m.
-    smoothing_window : int
-        Savitzky–Golay window (frames) for the virtual sensor's force and moment; 1 for none.
-    table1_depths : tuple of float
-        Lehmann et al. Table I depths, m.
-    """
-
-    sampled_depth: float = 0.080
-    sweep_start: float = 0.030
-    sweep_stop: float = 0.140
-    sweep_step: float = 0.005
-    table2_min_depth: float = 0.050
-    n_links: int = 50
-    scheme: str = "hencky"
-    reference: str = "auto"
-    tip_load: float | None = None
-    thresholds: tuple = (2e-3, 1e-3)
-    observation_window: float = 2e-3
-    calibration_min_depth: float = 0.010
-    smoothing_window: int = 9
-    table1_depths: tuple = (0.060, 0.120)
-
-    def __post_init__(self):
-        if self.reference not in ("auto", "truth", "measured"):
-            raise ValueError(f"reference must be 'auto', 'truth' or 'measured' (got {self.reference!r})")
-        for name in ("sampled_depth", "sweep_start", "sweep_stop", "sweep_step"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be > 0 m (got {v!r})")
-        if self.sweep_stop < self.sweep_start:
-            raise ValueError(f"sweep_stop must be >= sweep_start (got {self.sweep_stop:g} < {self.sweep_start:g})")
-        n = (self.sweep_stop - self.sweep_start) / self.sweep_step + 1
-        if n > MAX_SWEEP_DEPTHS:
-            least = (self.sweep_stop - self.sweep_start) / (MAX_SWEEP_DEPTHS - 1)
-            raise ValueError(f"sweep_step must be >= {least:g} m for this sweep, at most {MAX_SWEEP_DEPTHS} sampled depths "
-                             f"(got {self.sweep_step:g})")
-        if self.smoothing_window < 1 or (self.smoothing_window > 1 and self.smoothing_window % 2 == 0):
-            raise ValueError(f"smoothing_window must be 1 or an odd integer >= 3 (got {self.smoothing_window!r})")
-
-    @property
-    def sweep(self) -> np.ndarray:
-        n = int(math.floor((self.sweep_stop - self.sweep_start) / self.sweep_step + 1e-9))
-        return self.sweep_start + self.sweep_step * np.arange(n + 1)
 
 
 # ---------------------------------------------------------------------- pieces
@@ -293,10 +243,24 @@ class _Context:
     q: float
     refs: tuple
     fits: dict
+    exponents: tuple  # the power law's exponent of each insertion's own frames (NaN if too few)
 
     @property
     def final_depth(self) -> float:
         return self.ds.final_depth
+
+    def baseline(self, t: int, kind: str, depth: float) -> tuple[Baseline | None, str]:
+        """The arc or power law of insertion ``t`` from its one image at ``depth`` (None and why if it cannot be made)."""
+        obs = _observation(self.ds.insertions[t], depth, self.settings.observation_window)
+        if obs is None:
+            return None, "no measured frame near the sampled depth"
+        if kind == "arc":
+            return arc(*obs), ""
+        others = [p for j, p in enumerate(self.exponents) if j != t and math.isfinite(p)]
+        if not others:
+            why = "one insertion" if len(self.exponents) == 1 else "no other insertion has two frames with v > 0"
+            return None, f"{why}: no exponent from the other insertions"
+        return power_law(*obs, float(np.mean(others))), ""
 
     def path(self, res: Identification, ins) -> np.ndarray:
         return res.tip_path(np.clip(ins.depth, 0.0, self.ds.needle.length))
@@ -362,15 +326,18 @@ def fig12(cx: _Context) -> tuple[Fig12, list]:
     d_end = cx.final_depth
     rows, failures = [], []
     for D in _sweep(cx):
-        errs = []
-        for ins, (ref, _), (res, why) in zip(cx.ds.insertions, cx.refs, cx.one_image(float(D))):
+        errs, base = [], {"arc": [], "power law": []}
+        for t, (ins, (ref, _), (res, why)) in enumerate(zip(cx.ds.insertions, cx.refs, cx.one_image(float(D)))):
             if res is None:
                 failures.append(Failure("fig12", ins.id, why, sampled_depth=float(D)))
                 errs.append(PathErrors(math.nan, math.nan, math.nan))
             else:
                 errs.append(errors_of_path(cx.path(res, ins), ref, ins.depth, d_end))
+            for kind, got in base.items():
+                b, _why = cx.baseline(t, kind, float(D))
+                got.append(errors_of_path(b.lateral(ins.depth), ref, ins.depth, d_end).max if b else math.nan)
         rows.append(Fig12Row(float(D), summarize([e.max for e in errs]), summarize([e.mean for e in errs]),
-                             summarize([e.end for e in errs])))
+                             summarize([e.end for e in errs]), summarize(base["arc"]), summarize(base["power law"])))
     depths = [r.sampled_depth for r in rows]
     thresholds = []
     for thr in cx.settings.thresholds:
@@ -468,23 +435,72 @@ def comparison(cx: _Context, calib: list, vs_est: dict, tick) -> tuple[tuple, li
         paths = {k: (cx.path(r, ins) if r is not None else None, why)
                  for k, r, why in (("a", res_a, why_a), ("b", res_b, why_b), ("c", res_c, why_c), ("d", res_d, why_d))}
         paths["e"] = (vs_est[3][t], "no force/moment columns")
+        for key, kind in (("f", "arc"), ("g", "power law")):
+            b, why = cx.baseline(t, kind, D)
+            paths[key] = (b.lateral(ins.depth) if b else None, why)
         for key, (path, why) in paths.items():
             errs[key].append(errors_of_path(path, ref, ins.depth, d_end, D) if path is not None else None)
             if path is None:
                 failures.append(Failure("comparison", ins.id, why, method=key))
         tick()
+    return _rows(COMPARISON_METHODS, errs), failures
+
+
+def _rows(methods: dict, errs: dict) -> tuple:
+    """:class:`ComparisonRow` per method from its :class:`PathErrors` (None: not run), the best per column marked."""
     stats = {}
-    for key in COMPARISON_METHODS:
+    for key in methods:
         got = [e for e in errs[key] if e is not None]
         stats[key] = (len(got), {c: summarize([getattr(e, c) for e in got]) for c in COMPARISON_COLUMNS})
     best = {}
     for c in COMPARISON_COLUMNS:
         vals = [s[c].mean if n else math.inf for n, s in stats.values()]
         best[c] = list(stats)[int(np.nanargmin(vals))] if any(np.isfinite(vals)) else None
-    rows = tuple(ComparisonRow(key, label, stats[key][0], **stats[key][1],
+    return tuple(ComparisonRow(key, label, stats[key][0], **stats[key][1],
                                best=frozenset(c for c in COMPARISON_COLUMNS if best[c] == key))
-                 for key, label in COMPARISON_METHODS.items())
-    return rows, failures
+                 for key, label in methods.items())
+
+
+def baselines(cx: _Context) -> tuple[tuple, list]:
+    """:data:`BASELINE_METHODS` on every insertion from its one image at D, errors split at D."""
+    D, d_end = cx.settings.sampled_depth, cx.final_depth
+    errs = {k: [] for k in BASELINE_METHODS}
+    failures = []
+    for t, (ins, (ref, _), (res, _why)) in enumerate(zip(cx.ds.insertions, cx.refs, cx.one_image(D))):
+        errs["lumped"].append(errors_of_path(cx.path(res, ins), ref, ins.depth, d_end, D) if res else None)
+        for kind in ("arc", "power law"):
+            b, why = cx.baseline(t, kind, D)
+            errs[kind].append(errors_of_path(b.lateral(ins.depth), ref, ins.depth, d_end, D) if b else None)
+            if b is None:
+                failures.append(Failure("baselines", ins.id, why, method=kind))
+    return _rows(BASELINE_METHODS, errs), failures
+
+
+def shapes(cx: _Context) -> tuple[tuple, float]:
+    """Every measured shape against the lumped model's (Fig. 11's fit at D) and the baselines' shapes.
+
+    Returns the :class:`ShapeRow` per method of :data:`BASELINE_METHODS` and the RMS distance of the
+    measured points from their bending plane (m).
+    """
+    D, length = cx.settings.sampled_depth, cx.ds.needle.length
+    errs = {k: [] for k in BASELINE_METHODS}
+    out_of_plane = []
+    for t, (ins, (res, _why)) in enumerate(zip(cx.ds.insertions, cx.one_image(D))):
+        made = {kind: cx.baseline(t, kind, D)[0] for kind in ("arc", "power law")}
+        for sh in ins.shapes:
+            out_of_plane.append(sh.out_of_plane)
+            if res is not None:
+                pred = res.shape(min(sh.depth, length))
+                x = pred.axial - (length - sh.depth)  # the model's axial is from the clamp; the surface is at L - d
+                errs["lumped"].append(shape_errors(np.interp(sh.axial, x, pred.lateral), sh.axial, sh.lateral))
+            for kind, b in made.items():
+                if b is not None:
+                    errs[kind].append(shape_errors(b.lateral(sh.axial), sh.axial, sh.lateral))
+    rows = tuple(ShapeRow(key, label, len(errs[key]), summarize([e.rms for e in errs[key]]),
+                          summarize([e.max for e in errs[key]]), summarize([e.tip for e in errs[key]]))
+                 for key, label in BASELINE_METHODS.items())
+    w = np.concatenate(out_of_plane) if out_of_plane else np.empty(0)
+    return rows, float(np.sqrt(np.mean(w * w))) if w.size else math.nan
 
 
 # ---------------------------------------------------------------------- all of them
@@ -503,7 +519,7 @@ def evaluate(ds: Dataset, settings: EvaluationSettings | None = None, progress=N
     -------
     Evaluation
     """
-    st = settings or EvaluationSettings()
+    st = settings_for(ds, settings)
     model = LumpedModel(ds.needle, n_links=st.n_links, scheme=st.scheme)
     q, q_source, q_std = _tip_load(ds, st)
     n = len(ds.insertions)
@@ -520,12 +536,47 @@ def evaluate(ds: Dataset, settings: EvaluationSettings | None = None, progress=N
 
     refs = tuple(reference_of(ins, st.reference) for ins in ds.insertions)
     fits = _one_image_fits(model, q, ds, depths, st.observation_window, tick)
-    cx = _Context(ds, st, model, q, refs, fits)
+    exponents = tuple(power_exponent(i.depth, i.tip_deflection, st.calibration_min_depth) for i in ds.insertions)
+    cx = _Context(ds, st, model, q, refs, fits, exponents)
     f11, fail11 = fig11(cx)
     f12, fail12 = fig12(cx)
+    t2 = table2(cx)
     calib, fail_tr = calibrations(cx, tick)
+    tr = transfer(cx, calib)
     vs_est = virtual_sensor_estimates(cx, tick)
+    vs_rows = virtual_sensor_table(cx, vs_est)
     comp, fail_cmp = comparison(cx, calib, vs_est, tick)
-    return Evaluation(ds.name, st, q, q_source, q_std, refs[0][1], f11, f12, table2(cx), transfer(cx, calib),
-                      virtual_sensor_table(cx, vs_est), comp, tuple(fail11 + fail12 + fail_tr + fail_cmp),
-                      measurement_errors(ds))
+    base, fail_base = baselines(cx)
+    shape_rows, off_plane = shapes(cx)
+    meas = measurement_errors(ds)
+    skipped = _skipped(cx, f12, t2, calib, vs_rows)
+    return Evaluation(ds.name, st, q, q_source, q_std, refs[0][1], f11, f12, t2, tr, vs_rows, comp,
+                      tuple(fail11 + fail12 + fail_tr + fail_cmp + fail_base), meas, base,
+                      shape_rows if any(r.n for r in shape_rows) else (), off_plane, skipped)
+
+
+def _skipped(cx: _Context, f12: Fig12, t2: Table2, calib: list, vs_rows: tuple) -> tuple:
+    """Why each protocol that has nothing to show did not run (the report says it instead of an empty table)."""
+    ds, st = cx.ds, cx.settings
+    out = []
+    if len(f12.rows) < 2:
+        out.append(Skipped("fig12", f"too few depths: {len(f12.rows)} sampled depth with data up to the final depth "
+                                    f"{ds.final_depth * 1e3:g} mm (Fig. 12 needs 2)"))
+    if t2.k0.n == 0:
+        out.append(Skipped("table2", f"no successful identification at a sampled depth >= {st.table2_min_depth * 1e3:g} mm"))
+    if len(ds.insertions) == 1:
+        out.append(Skipped("transfer", "one insertion: the calibration on the first has no later insertion to predict"))
+        out.append(Skipped("comparison", "one insertion: methods (b) and the baselines' exponent need an earlier or "
+                                         "another insertion"))
+    elif calib[0] is None:
+        out.append(Skipped("transfer", f"the calibration on insertion {ds.insertions[0].id} failed (see the failures)"))
+    missing = [i.id for i in ds.insertions if i.force_y is None or i.moment_x is None]
+    if missing:
+        out.append(Skipped("virtual_sensor", f"no force_y_n and moment_x_nm columns (insertion {', '.join(missing[:5])}"
+                                             f"{' …' if len(missing) > 5 else ''})"))
+    elif not vs_rows:
+        out.append(Skipped("virtual_sensor", "every Table I depth lies beyond the final depth "
+                                             f"{ds.final_depth * 1e3:g} mm"))
+    if not any(i.shapes for i in ds.insertions):
+        out.append(Skipped("shapes", "no shape files (insertions[].shapes in metadata.json)"))
+    return tuple(out)

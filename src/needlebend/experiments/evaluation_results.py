@@ -17,9 +17,10 @@ import numpy as np
 from .metrics import PathErrors, TrialStatistics
 
 if TYPE_CHECKING:  # the settings live with the protocols
-    from .evaluation import EvaluationSettings
+    from .evaluation_settings import EvaluationSettings
 
 __all__ = [
+    "BASELINE_METHODS",
     "COMPARISON_COLUMNS",
     "COMPARISON_METHODS",
     "ComparisonRow",
@@ -30,6 +31,8 @@ __all__ = [
     "Fig12",
     "Fig12Row",
     "Table2",
+    "ShapeRow",
+    "Skipped",
     "ThresholdDepth",
     "Transfer",
     "TransferRow",
@@ -103,12 +106,15 @@ class Fig11:
 
 @dataclass(frozen=True)
 class Fig12Row:
-    """One sampled depth D of Fig. 12: ε_v, ε_d and the error at the final depth over the insertions, m."""
+    """One sampled depth D of Fig. 12: ε_v, ε_d and the error at the final depth over the insertions, m;
+    ε_v of the two baselines (:mod:`needlebend.experiments.baselines`) from the same image."""
 
     sampled_depth: float
     max_error: TrialStatistics
     mean_error: TrialStatistics
     end_error: TrialStatistics
+    arc_max_error: TrialStatistics
+    power_max_error: TrialStatistics
 
     @property
     def n(self) -> int:
@@ -199,6 +205,15 @@ COMPARISON_METHODS = {
     "c": "least squares (k0, k1), fixed-probe frames z_p <= d <= D",
     "d": "least squares (k0, k1), tip frames 10 mm <= d <= D",
     "e": "virtual sensor, model 3 (force/torque only)",
+    "f": "baseline: circular arc through the entry and the tip at D",
+    "g": "baseline: power law from the tip at D, exponent from the other insertions",
+}
+
+#: The estimators of the baselines table, all insertions, one image at D.
+BASELINE_METHODS = {
+    "lumped": "lumped model, pattern search (k0, k1) on the image at D (Fig. 11)",
+    "arc": "circular arc through the entry and the tip at D",
+    "power law": "power law from the tip at D, exponent from the other insertions",
 }
 
 #: Error columns of the comparison (:class:`PathErrors` fields).
@@ -217,6 +232,26 @@ class ComparisonRow:
     end: TrialStatistics
     max: TrialStatistics
     best: frozenset = frozenset()
+
+
+@dataclass(frozen=True)
+class ShapeRow:
+    """One estimator on every measured shape: per-shape RMS, max and tip distance (m) over the shapes."""
+
+    method: str
+    label: str
+    n: int
+    rms: TrialStatistics
+    max: TrialStatistics
+    tip: TrialStatistics
+
+
+@dataclass(frozen=True)
+class Skipped:
+    """A protocol that did not run, and why (one insertion, no force columns, too few depths, ...)."""
+
+    protocol: str
+    reason: str
 
 
 @dataclass(frozen=True, eq=False)
@@ -242,6 +277,13 @@ class Evaluation:
     comparison : tuple of ComparisonRow
     failures : tuple of Failure
     measurement : tuple of MeasurementRow
+    baselines : tuple of ComparisonRow
+        :data:`BASELINE_METHODS` over all insertions at D, split at D.
+    shapes : tuple of ShapeRow
+        Predicted against measured shapes (empty without shape files).
+    shape_out_of_plane_rms : float
+        RMS distance of the measured 3-D shape points from their bending plane, m (NaN without).
+    skipped : tuple of Skipped
     """
 
     dataset_name: str
@@ -258,9 +300,17 @@ class Evaluation:
     comparison: tuple
     failures: tuple = ()
     measurement: tuple = field(default_factory=tuple)
+    baselines: tuple = ()
+    shapes: tuple = ()
+    shape_out_of_plane_rms: float = math.nan
+    skipped: tuple = ()
 
     def settings_dict(self) -> dict:
         return asdict(self.settings)
+
+    def skipped_reason(self, protocol: str) -> str:
+        """Why ``protocol`` did not run ("" if it ran)."""
+        return next((k.reason for k in self.skipped if k.protocol == protocol), "")
 
     def failures_of(self, protocol: str) -> tuple:
         """The :class:`Failure` rows of one protocol."""

@@ -8,7 +8,7 @@ self-contained folder::
       settings.json               everything needed to repeat the run
       fig11.png/.svg, fig12.png/.svg, comparison.png/.svg
       fig11_insertions.csv, fig11_mean_error.csv, fig12.csv, table2.csv,
-      transfer.csv, table1_virtual_sensor.csv, comparison.csv, measurement.csv
+      transfer.csv, table1_virtual_sensor.csv, comparison.csv, measurement.csv, baselines.csv, shapes.csv
 
 Lengths are written in mm (column names say so). I/O only; no numerics here.
 """
@@ -37,7 +37,8 @@ __all__ = ["REPORT_FILES", "md_cell", "md_code", "md_table", "plot_chain", "writ
 REPORT_FILES = (
     "report.md", "report.html", "settings.json", "fig11.png", "fig11.svg", "fig12.png", "fig12.svg",
     "comparison.png", "comparison.svg", "fig11_insertions.csv", "fig11_mean_error.csv", "fig12.csv",
-    "table2.csv", "transfer.csv", "table1_virtual_sensor.csv", "comparison.csv", "measurement.csv",
+    "table2.csv", "transfer.csv", "table1_virtual_sensor.csv", "comparison.csv", "measurement.csv", "baselines.csv",
+    "shapes.csv",
 )
 
 
@@ -180,7 +181,7 @@ def _settings(ev: Evaluation, command: str, dataset_path: str) -> dict:
     return {"command": command, "dataset": dataset_path, "dataset_name": ev.dataset_name,
             "evaluation_settings": ev.settings_dict(), "tip_load_n": ev.tip_load, "tip_load_source": ev.tip_load_source,
             "tip_load_std_n": ev.tip_load_std if math.isfinite(ev.tip_load_std) else None, "reference": ev.reference,
-            "failures": fails, "needlebend_version": __version__}
+            "failures": fails, "not_run": {k.protocol: k.reason for k in ev.skipped}, "needlebend_version": __version__}
 
 
 def _stat_mm(s) -> list:
@@ -208,9 +209,9 @@ def _write_csvs(ev: Evaluation, out: Path) -> None:
     _write_csv(out / "fig11_mean_error.csv", ["depth_mm", "mean_error_mm", "std_error_mm"],
                [[_mm(d), _mm(m), _mm(s)] for d, m, s in zip(ev.fig11.depth, ev.fig11.mean_error, ev.fig11.std_error)])
     _write_csv(out / "fig12.csv", ["sampled_depth_mm", "max_error_mm", "max_error_std_mm", "mean_error_mm", "mean_error_std_mm",
-                                   "end_error_mm", "end_error_std_mm", "insertions"],
-               [[_mm(r.sampled_depth), *_stat_mm(r.max_error), *_stat_mm(r.mean_error), *_stat_mm(r.end_error), r.n]
-                for r in ev.fig12.rows])
+                                   "end_error_mm", "end_error_std_mm", "insertions", "arc_max_error_mm", "power_law_max_error_mm"],
+               [[_mm(r.sampled_depth), *_stat_mm(r.max_error), *_stat_mm(r.mean_error), *_stat_mm(r.end_error), r.n,
+                 _mm(r.arc_max_error.mean), _mm(r.power_max_error.mean)] for r in ev.fig12.rows])
     _write_csv(out / "table2.csv", ["quantity", "average", "deviation", "n"], _table2_rows(ev))
     _write_csv(out / "transfer.csv", ["insertion", "max_error_mm", "mean_error_mm", "end_error_mm"],
                [[r.id, _mm(r.errors.max), _mm(r.errors.mean), _mm(r.errors.end)] for r in ev.transfer.rows])
@@ -221,6 +222,14 @@ def _write_csvs(ev: Evaluation, out: Path) -> None:
                                         "future_std_mm", "end_error_mm", "end_std_mm", "max_error_mm", "max_std_mm"],
                [[r.method, r.label, r.n, *(v for c in COMPARISON_COLUMNS for v in _stat_mm(getattr(r, c)))]
                 for r in ev.comparison])
+    _write_csv(out / "baselines.csv", ["method", "label", "insertions", "past_mean_error_mm", "past_std_mm",
+                                       "future_mean_error_mm", "future_std_mm", "end_error_mm", "end_std_mm", "max_error_mm",
+                                       "max_std_mm"],
+               [[r.method, r.label, r.n, *(v for c in COMPARISON_COLUMNS for v in _stat_mm(getattr(r, c)))]
+                for r in ev.baselines])
+    _write_csv(out / "shapes.csv", ["method", "label", "shapes", "rms_mm", "rms_std_mm", "max_mm", "max_std_mm", "tip_mm",
+                                    "tip_std_mm"],
+               [[r.method, r.label, r.n, *_stat_mm(r.rms), *_stat_mm(r.max), *_stat_mm(r.tip)] for r in ev.shapes])
     _write_csv(out / "measurement.csv", ["column", "measured_from", "frames_expected", "frames_measured", "median_abs_error_mm",
                                          "p95_abs_error_mm", "max_abs_error_mm", "bias_mm", "rms_error_mm"], _measurement_rows(ev))
 
@@ -245,31 +254,82 @@ def _md_head(ev: Evaluation, command: str) -> list:
     return md
 
 
-def _md_tip_paths(ev: Evaluation) -> list:
-    f11, f12, t2, tr = ev.fig11, ev.fig12, ev.table2, ev.transfer
+def _not_run(ev: Evaluation, protocol: str) -> list:
+    why = ev.skipped_reason(protocol)
+    return [f"*Not run:* {why}.", ""] if why else []
+
+
+def _cell(r, c) -> str:
+    s = getattr(r, c)
+    text = f"{_fmt(_mm(s.mean))} ± {_fmt(_mm(s.std))}" if r.n else "–"
+    return f"**{text}**" if c in r.best else text
+
+
+_SPLIT_HEADER = ["mean error d <= D (mm)", "mean error d > D (mm)", "error at final depth (mm)", "max error (mm)"]
+
+
+def _md_fig11_12(ev: Evaluation) -> list:
+    f11, f12 = ev.fig11, ev.fig12
     md = ["## Fig. 11 — one image at the sampled depth", "",
           f"Sampled depth D = {f11.sampled_depth * 1e3:g} mm; (k0, k1) by the paper's pattern search.", "",
           "![fig11](fig11.png)", "",
           md_table(["insertion", "k0", "k1", "max error (mm)", "mean error (mm)", "error at final depth (mm)"],
                    [[r.id, _fmt(r.k0, 4), _fmt(r.k1, 4), _fmt(_mm(r.errors.max)), _fmt(_mm(r.errors.mean)),
                      _fmt(_mm(r.errors.end))] for r in f11.insertions]), ""]
-    md += ["## Fig. 12 — error versus the depth of the sampled data point", "", "![fig12](fig12.png)", "",
-           md_table(["D (mm)", "ε_v (mm)", "σ", "ε_d (mm)", "σ", "error at final depth (mm)", "σ", "n"],
-                    [[_fmt(_mm(r.sampled_depth), 0), *(_fmt(v) for v in (*_stat_mm(r.max_error), *_stat_mm(r.mean_error),
-                                                                         *_stat_mm(r.end_error))), r.n] for r in f12.rows]),
+    md += ["## Baselines — the same image, simpler estimators", "",
+           f"Every insertion from its one image at D = {f11.sampled_depth * 1e3:g} mm: the lumped model (as Fig. 11), "
+           "a circular arc through the entry and the tip, and a power law whose exponent comes from the other insertions "
+           "(`needlebend.experiments.baselines`). **Bold**: the best in the column.", "",
+           md_table(["method", "n", *_SPLIT_HEADER],
+                    [[r.label, r.n, *(_cell(r, c) for c in COMPARISON_COLUMNS)] for r in ev.baselines]), ""]
+    md += ["## Fig. 12 — error versus the depth of the sampled data point", ""]
+    if ev.skipped_reason("fig12"):
+        return md + _not_run(ev, "fig12")
+    md += ["![fig12](fig12.png)", "",
+           md_table(["D (mm)", "ε_v (mm)", "σ", "ε_d (mm)", "σ", "error at final depth (mm)", "σ", "n", "ε_v arc (mm)",
+                     "ε_v power law (mm)"],
+                    [[_fmt(_mm(r.sampled_depth), 1), *(_fmt(v) for v in (*_stat_mm(r.max_error), *_stat_mm(r.mean_error),
+                                                                         *_stat_mm(r.end_error))), r.n,
+                      _fmt(_mm(r.arc_max_error.mean)), _fmt(_mm(r.power_max_error.mean))] for r in f12.rows]),
            "", "Smallest sampled depth from which on the error stays below the threshold:", "",
            md_table(["criterion", "depth (mm)", "fraction of final depth"],
-                    [[t.label, _fmt(_mm(t.depth), 0),
+                    [[t.label, _fmt(_mm(t.depth), 1),
                       _fmt(100 * t.fraction_of_final, 0) + " %" if math.isfinite(t.fraction_of_final) else "–"]
                      for t in f12.thresholds]), ""]
-    md += [f"## Table II — identified parameters and errors (sampled depths >= {t2.min_sampled_depth * 1e3:g} mm)", "",
-           md_table(["quantity", "average", "deviation", "n"], [[a, _fmt(b, 4), _fmt(c, 4), d] for a, b, c, d in _table2_rows(ev)]),
-           "", "k0 is in N·m^(1−k1)/rad for the lumped model's n and scheme (its value is tied to n; see docs/method.md §6).", ""]
-    md += [f"## §VII — calibrate on insertion {tr.calibrated_on}, predict the next ones", "",
-           f"Least squares on every measured frame of insertion {tr.calibrated_on}: k0 = {_fmt(tr.k0, 4)}, k1 = {_fmt(tr.k1, 4)}.", "",
-           md_table(["insertion", "max error (mm)", "mean error (mm)", "error at final depth (mm)"],
-                    [[r.id, _fmt(_mm(r.errors.max)), _fmt(_mm(r.errors.mean)), _fmt(_mm(r.errors.end))] for r in tr.rows]), ""]
     return md
+
+
+def _md_table2_transfer(ev: Evaluation) -> list:
+    t2, tr = ev.table2, ev.transfer
+    md = [f"## Table II — identified parameters and errors (sampled depths >= {t2.min_sampled_depth * 1e3:g} mm)", ""]
+    if ev.skipped_reason("table2"):
+        md += _not_run(ev, "table2")
+    else:
+        md += [md_table(["quantity", "average", "deviation", "n"],
+                        [[a, _fmt(b, 4), _fmt(c, 4), d] for a, b, c, d in _table2_rows(ev)]), "",
+               "k0 is in N·m^(1−k1)/rad for the lumped model's n and scheme (its value is tied to n; see docs/method.md §6).", ""]
+    md += [f"## §VII — calibrate on insertion {tr.calibrated_on}, predict the next ones", ""]
+    if ev.skipped_reason("transfer"):
+        return md + _not_run(ev, "transfer")
+    return md + [f"Least squares on every measured frame of insertion {tr.calibrated_on}: k0 = {_fmt(tr.k0, 4)}, "
+                 f"k1 = {_fmt(tr.k1, 4)}.", "",
+                 md_table(["insertion", "max error (mm)", "mean error (mm)", "error at final depth (mm)"],
+                          [[r.id, _fmt(_mm(r.errors.max)), _fmt(_mm(r.errors.mean)), _fmt(_mm(r.errors.end))]
+                           for r in tr.rows]), ""]
+
+
+def _md_shapes(ev: Evaluation) -> list:
+    md = ["## Shapes — predicted against measured needle shapes", ""]
+    if not ev.shapes:
+        return md + _not_run(ev, "shapes")
+    plane = (f" The measured points lie {ev.shape_out_of_plane_rms * 1e3:.3f} mm RMS from their bending plane."
+             if math.isfinite(ev.shape_out_of_plane_rms) and ev.shape_out_of_plane_rms > 0 else "")
+    return md + [f"Per measured shape: RMS and largest lateral distance at the measured points, and the error at the "
+                 f"deepest point; each estimator from the one image at D = {ev.settings.sampled_depth * 1e3:g} mm "
+                 f"(mean ± σ over the shapes).{plane}", "",
+                 md_table(["method", "shapes", "RMS (mm)", "max (mm)", "tip (mm)"],
+                          [[r.label, r.n, *(f"{_fmt(_mm(s.mean))} ± {_fmt(_mm(s.std))}" if r.n else "–"
+                                            for s in (r.rms, r.max, r.tip))] for r in ev.shapes]), ""]
 
 
 def _md_others(ev: Evaluation) -> list:
@@ -279,18 +339,15 @@ def _md_others(ev: Evaluation) -> list:
                         [[r.model, _fmt(_mm(r.depth), 0), _fmt(_mm(r.mae)), _fmt(_mm(r.mean_abs_deflection)),
                           _fmt(_mm(r.standard_error)), r.n] for r in ev.virtual_sensor]), ""]
     else:
-        md += ["The dataset has no force/moment columns.", ""]
-    md += [f"## Side by side (insertions 2…n, D = {ev.settings.sampled_depth * 1e3:g} mm)", "",
-           "**Bold**: the best in the column.", "", "![comparison](comparison.png)", ""]
-
-    def cell(r, c):
-        s = getattr(r, c)
-        text = f"{_fmt(_mm(s.mean))} ± {_fmt(_mm(s.std))}" if r.n else "–"
-        return f"**{text}**" if c in r.best else text
-
-    md += [md_table(["", "method", "n", "mean error d <= D (mm)", "mean error d > D (mm)", "error at final depth (mm)",
-                     "max error (mm)"],
-                    [[f"({r.method})", r.label, r.n, *(cell(r, c) for c in COMPARISON_COLUMNS)] for r in ev.comparison]), ""]
+        md += _not_run(ev, "virtual_sensor")
+    md += [f"## Side by side (insertions 2…n, D = {ev.settings.sampled_depth * 1e3:g} mm)", ""]
+    if ev.skipped_reason("comparison"):
+        md += _not_run(ev, "comparison")
+    else:
+        md += ["**Bold**: the best in the column.", "", "![comparison](comparison.png)", "",
+               md_table(["", "method", "n", *_SPLIT_HEADER],
+                        [[f"({r.method})", r.label, r.n, *(_cell(r, c) for c in COMPARISON_COLUMNS)]
+                         for r in ev.comparison]), ""]
     if ev.failures:
         md += ["## Failed identifications", ""]
         for proto in dict.fromkeys(f.protocol for f in ev.failures):
@@ -330,7 +387,7 @@ def write_report(ev: Evaluation, out, *, force: bool = False, command: str = "",
     _fig12(ev, out)
     _fig_comparison(ev, out)
     _write_csvs(ev, out)
-    md = _md_head(ev, command) + _md_tip_paths(ev) + _md_others(ev)
+    md = _md_head(ev, command) + _md_fig11_12(ev) + _md_table2_transfer(ev) + _md_shapes(ev) + _md_others(ev)
     md += ["## Settings", "", "```json", settings_text, "```", ""]
     text = "\n".join(md)
     (out / "report.md").write_text(text, encoding="utf-8")
