@@ -35,6 +35,7 @@ import click
 import numpy as np
 
 from .common import output_file
+from .observations import segment_csv_options, segment_output, track_us_csv_options, tracked_output
 
 if TYPE_CHECKING:
     from ..imaging.io import ImageSequence
@@ -156,14 +157,17 @@ def _num(x, fmt="{:.3f}"):
 @click.option("--needle-radius-mm", type=float, default=0.635, show_default=True, help="Outer needle radius, mm.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.option("--overlay", "overlay_dir", type=click.Path(path_type=Path), help="Folder for overlay PNGs (ROI and found point).")
-@click.option("--force", is_flag=True, help="Replace existing overlay files.")
-def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, as_json, overlay_dir, force):
+@click.option("--force", is_flag=True, help="Replace existing overlay files (and --csv).")
+@track_us_csv_options
+def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, as_json, overlay_dir, force, csv_path,
+                 depth_transform, depth_direction):
     """Track the needle's cross-section through transverse ultrasound FRAMES (images, video, DICOM, PLUS)."""
     from ..imaging.transverse import roi_half_size_px, track
 
     spacing_mm = _spacing_mm("--pixel-spacing-mm", spacing_text)
     start = _pair("--start-px", start_text)
     _in_range("--needle-radius-mm", needle_radius_mm, 0.0, MAX_RADIUS_MM, "mm")
+    csv_out = output_file("--csv", csv_path, force, (".csv",), frames) if csv_path is not None else None
     seq = _read(frames)
     spacing_m, source = _resolve_spacing_m("--pixel-spacing-mm", spacing_mm, seq)
     rows, cols = seq.shape
@@ -202,6 +206,7 @@ def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, as_json, ov
     if targets:
         _write_track_overlays(seq, result, targets, overlay_dir, needle_radius_mm * 1e-3 / np.asarray(spacing_m))
 
+    tracked = tracked_output(seq, result, csv_out, depth_transform, depth_direction)  # depth, signed deflection
     defl = result.deflection_m
     records = []
     for i in range(seq.n_frames):
@@ -214,6 +219,8 @@ def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, as_json, ov
             "confidence": _num(result.confidence[i]),
             "dx_mm": _num(defl[i, 0] * 1e3) if f else None,
             "dy_mm": _num(defl[i, 1] * 1e3) if f else None,
+            "depth_mm": _num(tracked.depth_m[i] * 1e3),
+            "deflection_mm": _num(tracked.deflection_m[i] * 1e3),
         }
         if seq.timestamps_s is not None:
             rec["time_s"] = _num(seq.timestamps_s[i], "{:.6f}")
@@ -225,6 +232,7 @@ def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, as_json, ov
         "spacing_from": source,
         "found_fraction": _num(float(np.mean(result.found))),
         "source": seq.source,
+        "depth_from": tracked.depth_from,
     }
     if as_json:
         click.echo(json.dumps(out))
@@ -236,6 +244,9 @@ def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, as_json, ov
         if np.all(np.isfinite(result.axis_m))
         else "unbent axis: not found",
     ]
+    lines.append(f"depth from {tracked.depth_from}" if tracked.depth_from else tracked.depth_note)
+    if csv_out is not None:
+        lines.append(f"frames written to {csv_out}")
     if targets:
         lines.append(f"overlays: {overlay_dir}/overlay_0000.png ... ({len(targets)} files)")
     fmt = lambda v: "—" if v is None else f"{v:.3f}"  # noqa: E731
@@ -243,7 +254,11 @@ def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, as_json, ov
         (str(r["index"]), fmt(r["x_mm"]), fmt(r["y_mm"]), fmt(r["dx_mm"]), fmt(r["dy_mm"]), "yes" if r["found"] else "no", f"{r['confidence']:.2f}")
         for r in records
     ]
-    _echo(rows_out, "needle cross-section per frame", ["frame", "x mm", "y mm", "dx mm", "dy mm", "found", "confidence"], lines)
+    columns = ["frame", "x mm", "y mm", "dx mm", "dy mm", "found", "confidence"]
+    if tracked.depth_from:  # depth from the PLUS poses, signed deflection along the bend
+        rows_out = [row + (fmt(r["depth_mm"]), fmt(r["deflection_mm"])) for row, r in zip(rows_out, records)]
+        columns += ["depth mm", "deflection mm"]
+    _echo(rows_out, "needle cross-section per frame", columns, lines)
 
 
 def _write_track_overlays(seq, result, targets, folder: Path, r_px):
@@ -278,8 +293,10 @@ def _write_track_overlays(seq, result, targets, folder: Path, r_px):
 @click.option("--polarity", type=click.Choice(["dark", "bright", "auto"]), default="auto", show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.option("--overlay", "overlay_path", type=click.Path(path_type=Path), help="PNG with the fitted curve and the tip.")
-@click.option("--force", is_flag=True, help="Replace an existing overlay.")
-def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, as_json, overlay_path, force):
+@click.option("--force", is_flag=True, help="Replace an existing overlay (and --csv).")
+@segment_csv_options
+def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, as_json, overlay_path, force, csv_path,
+                depth_mm, insertion_direction, reference_image):
     """Segment the needle and find its tip in one longitudinal IMAGE (camera or ultrasound)."""
     from ..imaging.longitudinal import segment
 
@@ -290,6 +307,7 @@ def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, a
     _in_range("--inserted-length-mm", inserted_length_mm, 0.0, MAX_LENGTH_MM, "mm")
     if overlay_path is not None:
         output_file("--overlay", overlay_path, force, (".png",), [image])
+    csv_out = output_file("--csv", csv_path, force, (".csv",), [image]) if csv_path is not None else None
     seq = _read([image])
     if seq.n_frames != 1:
         raise click.UsageError(f"IMAGE {str(image)!r} has {seq.n_frames} frames; segment takes one image")
@@ -311,6 +329,14 @@ def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, a
         raise click.UsageError(str(exc).splitlines()[0]) from None
     if overlay_path is not None:
         _write_segment_overlay(seq.frames[0], seg, overlay_path)
+    ref_seg = None
+    if reference_image is not None:  # the straight needle, segmented like the image: the unbent axis
+        ref = _read([reference_image])
+        try:
+            ref_seg = segment(ref.frames[0], h, entry_px=entry, polarity=polarity, origin_m=seq.origin_m)
+        except ValueError as exc:
+            raise click.UsageError(f"--reference-image: {str(exc).splitlines()[0]}") from None
+    shaft = segment_output(seg, h, seq.origin_m, csv_out, depth_mm, insertion_direction, ref_seg)
 
     curve = seg.curve_px[:: max(1, len(seg.curve_px) // 400)]
     if not np.allclose(curve[-1], seg.curve_px[-1]):
@@ -327,6 +353,8 @@ def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, a
         "spacing_from": source,
         "inliers": seg.inliers,
         "snr": round(seg.snr, 2),
+        "tip_deflection_mm": round(shaft.tip_deflection * 1e3, 4),
+        "axis_from": shaft.axis_from,
     }
     if seg.intensity_tip_px is not None:
         out["intensity_tip_px"] = [round(float(v), 2) for v in seg.intensity_tip_px]
@@ -347,6 +375,7 @@ def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, a
         ix, iy = seg.intensity_tip_px
         rows_out.append(("tip (intensity check)", f"{ix:.1f}", f"{iy:.1f}", f"{(seq.origin_m[0] + ix * h) * 1e3:.2f}", f"{(seq.origin_m[1] + iy * h) * 1e3:.2f}"))
     rows_out.append(("arc length entry→tip", "", "", f"{seg.length_px * h * 1e3:.2f}", ""))
+    rows_out.append((f"tip deflection from the axis ({shaft.axis_from})", "", "", f"{shaft.tip_deflection * 1e3:.3f}", ""))
     _echo(rows_out, "needle", ["point", "x px", "y px", "x mm", "y mm"], lines)
 
 

@@ -25,6 +25,7 @@ from .common import (
     output_file,
     parse_pair,
 )
+from .observations import identify_observation_options, identify_observations, observation_json, observation_lines
 
 __all__ = ["register", "parse_depths_mm", "build_model"]
 
@@ -190,8 +191,10 @@ def _identify(model, q, observe, obs_mm, k1, method):
 
 @click.command("identify")
 @_model_options
-@_TIP_LOAD
-@click.option("--observe", "observe", multiple=True, required=True, help="DEPTH_MM:DEFLECTION_MM; repeatable.")
+@click.option("--tip-load-n", type=Number(positive=True, unit="N"),
+              help="Transverse tip load Q, N (Rossa et al. §V-C); with --from/--shape fitted when not given.")
+@click.option("--observe", "observe", multiple=True, help="DEPTH_MM:DEFLECTION_MM; repeatable.")
+@identify_observation_options
 @click.option("--k1", type=_K1, help="Known tissue exponent k1 (then only k0 is fitted).")
 @click.option("--method", type=click.Choice(METHODS), default="auto", show_default=True,
               help="auto: root (one observation, k1 given), pattern-search (one, k1 free), least-squares (several).")
@@ -206,10 +209,15 @@ def _identify(model, q, observe, obs_mm, k1, method):
 @click.option("--plot", type=str, help="Write a figure of the path (.png, .svg, .pdf).")
 @click.option("--force", is_flag=True, help="Replace an existing --plot file.")
 def identify_cmd(tip_load_n, observe, k1, method, predict_to_mm, step_mm, deflection_sd_mm, coverage, plot, force, as_json,
-                 **needle_opts):
-    """Identify k0, k1 from observed deflections and predict the tip path."""
+                 from_path, use_depth_mm, plane_depth_mm, shape_path, axis_entry, axis_direction, reference_shape,
+                 planarity_tolerance_mm, fit_tilt, **needle_opts):
+    """Identify k0, k1 (and Q) from observed deflections, tracked frames or shapes, and predict the tip path."""
     model = build_model(**needle_opts)
-    q = tip_load_option(model, tip_load_n)
+    files = from_path is not None or shape_path is not None
+    if files == bool(observe):
+        raise click.UsageError("give the observations by --observe, or by --from and/or --shape (one of the two)")
+    if not files and tip_load_n is None:
+        raise click.UsageError("--tip-load-n is required with --observe")
     length_mm = needle_opts["length_mm"]
     if predict_to_mm is None:
         predict_to_mm = min(140.0, length_mm)
@@ -217,15 +225,26 @@ def identify_cmd(tip_load_n, observe, k1, method, predict_to_mm, step_mm, deflec
         raise click.UsageError(f"--step-mm must be >= {predict_to_mm / MAX_DEPTHS:g} mm (at most {MAX_DEPTHS} depths; got {step_mm:g})")
     if predict_to_mm > length_mm:
         raise click.UsageError(f"--predict-to-mm must be in (0, {length_mm:g}] mm, the needle length (got {predict_to_mm:g})")
-    obs_mm = [parse_pair("--observe", o, ":", "DEPTH_MM:DEFLECTION_MM, e.g. 80:3.2") for o in observe]
     out = output_file("--plot", plot, force)
-    result = _identify(model, q, observe, obs_mm, k1, method)
     depths = parse_depths_mm(f"0:{predict_to_mm!r}:{step_mm!r}", length_mm, name="--predict-to-mm/--step-mm")
+    planar = None
+    if files:  # the observation-set fit (cli/observations.py)
+        result, planar = identify_observations(
+            model, tip_load_n, k1, from_path=from_path, use_depth_mm=use_depth_mm, plane_depth_mm=plane_depth_mm,
+            shape_path=shape_path, axis_entry=axis_entry, axis_direction=axis_direction,
+            reference_shape=reference_shape, planarity_tolerance_mm=planarity_tolerance_mm, fit_tilt=fit_tilt,
+            deflection_sd_mm=deflection_sd_mm)
+        if deflection_sd_mm is None and result.details.observation_set.has_sd:
+            deflection_sd_mm = result.details.observation_set.observations[0].sd * 1e3
+    else:
+        q = tip_load_option(model, tip_load_n)
+        obs_mm = [parse_pair("--observe", o, ":", "DEPTH_MM:DEFLECTION_MM, e.g. 80:3.2") for o in observe]
+        result = _identify(model, q, observe, obs_mm, k1, method)
     interval = None
     if deflection_sd_mm is not None:
         lo, hi = result.tip_path_interval(depths / 1e3, deflection_sd_mm / 1e3, coverage)
         interval = (lo * 1e3, hi * 1e3, deflection_sd_mm, coverage)
-    _report(result, depths, as_json, out, title="Identified from the observations", interval=interval)
+    _report(result, depths, as_json, out, title="Identified from the observations", interval=interval, planar=planar)
 
 
 def _report_json(result, depths_mm, defl, band, interval, plot_path) -> dict:
@@ -252,7 +271,7 @@ def _report_json(result, depths_mm, defl, band, interval, plot_path) -> dict:
     return obj
 
 
-def _report(result, depths_mm, as_json, plot_path, title, reference=None, interval=None):
+def _report(result, depths_mm, as_json, plot_path, title, reference=None, interval=None, planar=None):
     """Print an identification and its predicted path (and an interval, mm); optionally plot it."""
     defl = result.tip_path(depths_mm / 1e3) * 1e3
     band = None
@@ -266,7 +285,10 @@ def _report(result, depths_mm, as_json, plot_path, title, reference=None, interv
         plot_identification(result, plot_path, depths_mm, reference=reference, deflection_sd=sd,
                             coverage=0.95 if interval is None else interval[3])
     if as_json:
-        emit_json(_report_json(result, depths_mm, defl, band, interval, plot_path))
+        obj = _report_json(result, depths_mm, defl, band, interval, plot_path)
+        if result.details is not None:
+            obj.update(observation_json(result, planar))
+        emit_json(obj)
         return
     from rich.console import Console
     from rich.table import Table
@@ -276,6 +298,8 @@ def _report(result, depths_mm, as_json, plot_path, title, reference=None, interv
     summary.add_column("", style="bold")
     summary.add_column("")
     summary.add_row("method", result.method)
+    for label, text in observation_lines(result, planar) if result.details is not None else ():
+        summary.add_row(label, text)
     summary.add_row("k0 (N·m^(1-k1)/rad)", f"{result.k0:.6g}")
     summary.add_row("k1", f"{result.k1:.6g}")
     summary.add_row("rms residual (mm)", f"{result.residual_rms * 1e3:.3g}")

@@ -61,7 +61,8 @@ class TrackedFrames:
         )
 
 
-def tracked_frames(seq, track, *, transform: str | None = None, direction=None, toward=None, **depth_options) -> TrackedFrames:
+def tracked_frames(seq, track, *, transform: str | None = None, direction=None, toward=None, strict: bool = True,
+                   **depth_options) -> TrackedFrames:
     """Join ``track`` (a :class:`~needlebend.imaging.transverse.Track` of ``seq``'s frames) with the frames' depths.
 
     Parameters
@@ -75,6 +76,12 @@ def tracked_frames(seq, track, *, transform: str | None = None, direction=None, 
         Passed to :func:`~.poses.insertion_depths` (``point_mm``, ``origin_mm``, ``start_depth``, ``max_backstep``).
     toward : (float, float), optional
         Image direction on the side of the tip load (the deflection's sign).
+    strict : bool
+        True: a depth that cannot be had (a named transform missing, depths
+        going backwards, a pose that does not move) raises ValueError.
+        False: with no ``transform`` named, the depths are NaN and
+        :attr:`TrackedFrames.depth_note` gives the reason (a fixed probe's
+        pose is no depth).
     """
     n = seq.n_frames
     if len(track.found) != n:
@@ -82,9 +89,14 @@ def tracked_frames(seq, track, *, transform: str | None = None, direction=None, 
     depth, name, note = np.full(n, np.nan), None, ""
     present = [t for t in DEPTH_TRANSFORMS if t in seq.transforms_mm]
     if transform is not None or present:
-        dt = insertion_depths(seq.transforms_mm, seq.transform_ok, transform=transform, direction=direction,
-                              **depth_options)
-        depth, name = dt.depth_m, dt.transform
+        try:
+            dt = insertion_depths(seq.transforms_mm, seq.transform_ok, transform=transform, direction=direction,
+                                  **depth_options)
+            depth, name = dt.depth_m, dt.transform
+        except ValueError as exc:
+            if strict or transform is not None:
+                raise
+            note = f"no depth: {str(exc).splitlines()[0]}"
     elif seq.transforms_mm:
         note = f"no depth: none of the file's transforms ({', '.join(sorted(seq.transforms_mm))}) is a known pose name"
     else:

@@ -234,8 +234,8 @@ def _check_identifiable(obs: ObservationSet, n_params: int, tip_load, k1) -> Non
         raise ValueError(
             f"fitting the tip load needs observations at two or more depths or a shape (got {len(obs)} "
             f"{'observation' if len(obs) == 1 else 'observations'} at one depth, {obs.depths[0] * 1e3:g} mm): "
-            "for every tip load some k0 reproduces one tip deflection; give tip_load (Rossa et al. measure it "
-            "in a thin tissue sample, §V-C)"
+            "for every tip load some k0 reproduces one tip deflection; give the tip load (Rossa et al. measure "
+            "it in a thin tissue sample, §V-C)"
         )
     if obs.n_points < n_params:
         given = [] if tip_load is None else ["tip_load"]
