@@ -155,6 +155,7 @@ def test_identify_shape_bad_input(capsys, tmp_path):
     far = _write(tmp_path / "far.csv", hdr, [(50, 10, 0.1), (50, 20, 0.2), (50, 80, 0.3)])
     assert "beyond the needle" in one_error(capsys, "identify", *NEEDLE_ARGS, "--shape", far)
     assert "give the observations by --observe, or by --from" in one_error(capsys, "identify", *NEEDLE_ARGS)
+    assert "--plot draws tip observations" in one_error(capsys, "identify", *NEEDLE_ARGS, "--shape", few, "--plot", tmp_path / "p.png")
     missing = tmp_path / "none.csv"
     assert "no such file" in one_error(capsys, "identify", *NEEDLE_ARGS, "--shape", missing)
 

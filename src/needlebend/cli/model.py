@@ -218,6 +218,8 @@ def identify_cmd(tip_load_n, observe, k1, method, predict_to_mm, step_mm, deflec
         raise click.UsageError("give the observations by --observe, or by --from and/or --shape (one of the two)")
     if not files and tip_load_n is None:
         raise click.UsageError("--tip-load-n is required with --observe")
+    if shape_path is not None and plot is not None:
+        raise click.UsageError("--plot draws tip observations; with --shape use --json (the residual of every point)")
     length_mm = needle_opts["length_mm"]
     if predict_to_mm is None:
         predict_to_mm = min(140.0, length_mm)
