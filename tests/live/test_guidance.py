@@ -62,7 +62,7 @@ FIXED_BOUND_MM = 1.5
 
 @pytest.mark.parametrize("k1", [None, 1.3])
 def test_fixed_probe_tip_within_bound_after_60mm(truth, k1):
-    core = GuidanceCore(config(probe="fixed", probe_depth=PLANE, axis_px=AXIS_PX, k1=k1))
+    core = GuidanceCore(config(probe="fixed", probe_depth=PLANE, axis_px=AXIS_PX, k1=k1, fixed_model="lumped"))
     frames = Frames(seed=5)
     shaft = truth.shaft_lateral_at(PLANE)  # NaN until the tip has passed the plane
     published = []

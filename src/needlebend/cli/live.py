@@ -110,6 +110,8 @@ def register(group: click.Group) -> None:
                   help="The probe follows the tip, or is held at a fixed plane (--probe-depth-mm).")
     @click.option("--probe-depth-mm", type=float, default=None,
                   help="Fixed probe: depth of its plane below the tissue surface, mm (required with --probe fixed).")
+    @click.option("--fixed-model", type=click.Choice(["path-memory", "lumped"]), default="path-memory", show_default=True,
+                  help="Fixed probe: the model fitted to the shaft offsets (docs/live.md).")
     @click.option("--session", "session", default=None, help="New session folder to record to [default: needlebend-session-DATE].")
     @click.option("--no-record", is_flag=True, help="Record nothing.")
     @click.option("--no-images", is_flag=True, help="Record the messages but not the frames.")
@@ -118,7 +120,7 @@ def register(group: click.Group) -> None:
                   help="SD of a tracked deflection, mm: the status then carries the 95 % interval of the final tip.")
     def serve(gauge, length_mm, r_out_mm, r_in_mm, youngs_gpa, material, n_links, tip_load_n, k1, final_depth_mm,
               connect, listen, publish_listen, depth_axis, depth_origin_mm, axis_px, bend_axis, bend_sign, probe,
-              probe_depth_mm, session,
+              probe_depth_mm, fixed_model, session,
               no_record, no_images, duration_s, deflection_sd_mm, **names):
         """Live guidance: track, identify and publish the predicted tip over OpenIGTLink."""
         from ..live import DeviceNames, LinkSpec, LiveConfig, LiveService
@@ -160,7 +162,7 @@ def register(group: click.Group) -> None:
                 needle_radius=needle.outer_radius, devices=devices, axis_px=_triple("--axis-px", axis_px, 2),
                 bend_axis=bend_axis, bend_sign=int(bend_sign), depth_axis=_triple("--depth-axis", depth_axis, 3),
                 depth_origin_mm=_triple("--depth-origin-mm", depth_origin_mm, 3), probe=probe,
-                probe_depth=probe_depth_mm * 1e-3 if probe == "fixed" else None,
+                probe_depth=probe_depth_mm * 1e-3 if probe == "fixed" else None, fixed_model=fixed_model,
                 deflection_sd=None if deflection_sd_mm is None else deflection_sd_mm * 1e-3,
             )
         except ValueError as exc:

@@ -102,6 +102,11 @@ class LiveConfig:
     probe_depth : float or None
         Depth of a fixed probe's plane below the tissue surface, m (required
         with ``probe="fixed"``; ``axis_px`` is then required too).
+    fixed_model : {"path-memory", "lumped"}
+        Model fitted to a fixed probe's shaft offsets: the path-memory model
+        (:mod:`needlebend.model.path_memory`, the shaft stays where the tip
+        crossed the plane; default: 0.07 mm tip error after 60 mm on a
+        simulated insertion against 1.25 mm, docs/live.md) or the lumped model.
     deflection_sd : float or None
         SD of a tracked deflection, m: the status then carries the 95 %
         interval of the tip at ``final_depth`` that it implies
@@ -150,6 +155,7 @@ class LiveConfig:
     depth_margin: float = 0.005
     start_motion: float = 0.1e-3
     static_depth: float = 0.030
+    fixed_model: str = "path-memory"
 
     def __post_init__(self):
         if not math.isfinite(self.tip_load) or self.tip_load == 0:
@@ -179,6 +185,8 @@ class LiveConfig:
             if self.axis_px is None:
                 raise ValueError("axis_px (the unbent needle position in the image) is required with a fixed probe: "
                                  "the needle is already bent when it reaches the plane")
+            if self.fixed_model not in ("path-memory", "lumped"):
+                raise ValueError(f"fixed_model must be 'path-memory' or 'lumped' (got {self.fixed_model!r})")
         elif self.probe_depth is not None:
             raise ValueError(f"probe_depth is only for a fixed probe (got {self.probe_depth!r} with probe='follow')")
         sd = self.deflection_sd

@@ -33,6 +33,8 @@ import pyigtl
 
 from ..imaging.transverse import Tracker
 from ..model.identification import Identification, identify, identify_fixed_plane, reachable_deflection
+from ..model.path_fit import identify_path
+from ..model.path_memory import PathMemoryModel
 from .config import LiveConfig
 
 __all__ = ["FrameResult", "GuidanceCore"]
@@ -323,9 +325,12 @@ class GuidanceCore:
     def _observe_fixed(self, depth: float, offset: float) -> None:
         """Fixed probe: add a shaft observation (insertion depth, offset at the plane) and refit when due.
 
-        The first fit comes from the crossing frame, a tip observation at the
-        plane (:func:`identify`); later ones from all binned shaft offsets
-        (:func:`identify_fixed_plane`), warm-started from the previous fit.
+        With ``fixed_model="path-memory"`` every fit is :func:`identify_path` of
+        the path-memory model on all binned offsets (its shaft stays where the
+        tip crossed the plane). With ``"lumped"`` the first fit comes from the
+        crossing frame, a tip observation at the plane (:func:`identify`);
+        later ones from all binned shaft offsets (:func:`identify_fixed_plane`),
+        warm-started from the previous fit.
         """
         cfg, est = self.config, self._est
         plane, q = cfg.probe_depth, cfg.tip_load
@@ -334,7 +339,11 @@ class GuidanceCore:
         depth = max(depth, plane)
         self._add_bin(depth, offset)
         try:
-            if est.fit is None:
+            if cfg.fixed_model == "path-memory":  # the shaft stays on the cut path: every offset is the crossing's
+                if est.fit is not None and depth - est.fit_depth < cfg.refit_step:
+                    return
+                est.fit = identify_path(PathMemoryModel(cfg.model.needle), q, self.observations, plane_depth=plane)
+            elif est.fit is None:
                 reach = reachable_deflection(cfg.model, q, plane)
                 if not 0 < math.copysign(1, q) * offset < 0.98 * abs(reach):
                     return  # the crossing is a tip observation; one out of reach cannot start the fit
