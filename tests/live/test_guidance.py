@@ -39,7 +39,8 @@ def test_simulated_insertion_tip_within_half_mm(truth):
     np.testing.assert_allclose(tip_a, depth * 1e3, atol=1e-4)  # the tip lies in the image plane
     last = published[-1][2]
     assert last["basis"] == "model" and last["observations"] > 50 and last["held"] == 0
-    assert core.stats["frames_processed"] == len(truth.depth)
+    assert last["start"] == "confirmed" and core.stats["frames_processed"] == len(truth.depth)
+    assert published[5][2]["start"] == "unconfirmed"  # at 5 mm the needle has not bent enough to tell
     # the last published path (POLYDATA, RAS mm) follows the true path from 50 mm on
     path = by_device(published[-1][3], "PredictedPath")
     pts = np.asarray(path.points, dtype=float)
@@ -195,3 +196,30 @@ def test_implausible_depths_are_refused_and_held(truth, bad_depth):
     assert r.status["depth_mm"] == good.status["depth_mm"]  # the published depth is the last good one
     # within the margin (the tip just above the surface) a depth is used
     assert not GuidanceCore(config()).step(frames(0.0), image_matrix(-0.004), -0.004, 42).held
+
+
+def test_a_static_needle_sized_blob_is_not_taken_for_the_needle(truth):
+    """The first-frame search locks on a static echo brighter than the needle (13 mm away): its confidence
+    must fall as the depth advances without motion, and the frames are held with the reason."""
+    from needlebend.imaging.synthetic import TransverseScene, transverse_frame
+
+    scene = TransverseScene(shape_px=(128, 256), pixel_spacing_m=1e-4, needle_contrast_db=20.0)
+    blob_scene = TransverseScene(shape_px=(128, 256), pixel_spacing_m=1e-4, needle_contrast_db=28.0)
+    rng = np.random.default_rng(31)
+    blob_x = AXIS_PX[0] * 1e-4 + 0.013
+    w = wb = None
+    core = GuidanceCore(config())
+    results = []
+    for j in range(0, 141, 2):
+        needle, w = transverse_frame(scene, (AXIS_PX[0] * 1e-4 + truth.tip_lateral[j], AXIS_PX[1] * 1e-4), rng, 1.0, w)
+        blob, wb = transverse_frame(blob_scene, (blob_x, AXIS_PX[1] * 1e-4), rng, 1.0, wb)
+        results.append(core.step(np.maximum(needle, blob), image_matrix(truth.depth[j]), truth.depth[j], j))
+    x = np.array([r.tracked_px[0] for r in results])
+    assert np.nanmedian(np.abs(x - blob_x / 1e-4)) < 2  # the scene does what it should: the blob is tracked
+    conf = np.array([r.confidence for r in results])
+    depth = truth.depth[0:141:2]
+    assert np.all(conf[depth <= 0.030] > 0.5)  # not yet known
+    assert np.all(conf[depth >= 0.045] == 0.0)  # 30 mm without motion, then 15 mm of falling confidence
+    late = [r for r, d in zip(results, depth) if d >= 0.045]
+    assert all(r.held and "has not moved" in r.status["reason"] and r.status["start"] == "unconfirmed" for r in late)
+    assert core.identification is None and core.observations == []  # nothing learnt from the blob

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,6 +43,8 @@ __all__ = ["FrameResult", "GuidanceCore"]
 log = logging.getLogger(__name__)
 
 _PLANE_TOL = 1e-6  # m: a fixed probe's frame counts as at the plane from probe_depth - this
+_MOTION_FRAMES = 5  # found frames whose median position is compared for the start's motion
+_MOTION_REFERENCE_DEPTH = 2e-3  # m: the reference positions are those of the first 2 mm of insertion
 
 
 @dataclass
@@ -123,6 +126,12 @@ class GuidanceCore:
         self._tracker: Tracker | None = None
         self._confirmed = False  # the tracker has confidently found the needle at least once
         self._bins: dict[int, list] = {}
+        # an automatic start (follow mode, no axis_px) is confirmed by motion (module docstring)
+        self.start = "given" if config.axis_px is not None or config.probe == "fixed" else "unconfirmed"
+        self._start_depth = math.nan
+        self._first_k: list[float] = []  # first found positions along the bend axis, px
+        self._recent_k: deque = deque(maxlen=_MOTION_FRAMES)
+        self._waiting_obs: list[tuple[float, float]] = []  # observations held until the start is confirmed
 
     @property
     def observations(self) -> list[tuple[float, float]]:
@@ -184,6 +193,8 @@ class GuidanceCore:
                 pos, conf = self._track(frame, (sx, sy))
             except ValueError as exc:
                 pos, reason = None, f"tracker: {exc}"
+            if pos is not None and conf >= cfg.min_confidence and self.start == "unconfirmed":
+                conf, reason = self._check_motion(pos, depth, conf, (sx, sy))
             if pos is not None and conf >= cfg.min_confidence:
                 found = True
                 if self._axis_px is None:
@@ -211,9 +222,19 @@ class GuidanceCore:
         return self._result(timestamp, math.nan, False, False, 0.0, math.nan, reason, None, extra_status)
 
     def learn(self, result: FrameResult) -> None:
-        """Add the frame's observation and refit when due (after its publication)."""
+        """Add the frame's observation and refit when due (after its publication).
+
+        While an automatic start is not yet confirmed by motion the
+        observations wait; they are used once it is.
+        """
         if not result.found:
             return
+        if self.start == "unconfirmed":
+            self._waiting_obs.append((result.depth, result.tracked_deflection))
+            return
+        for d, v in self._waiting_obs:
+            self._observe(d, v, refit=False)
+        self._waiting_obs = []
         if self.config.probe == "fixed":
             self._observe_fixed(result.depth, result.tracked_deflection)
         else:
@@ -300,8 +321,42 @@ class GuidanceCore:
         acc[1] += value
         acc[2] += 1
 
-    def _observe(self, depth: float, defl: float) -> None:
-        """Add an observation and refit when due."""
+    def _check_motion(self, pos, depth: float, conf: float, spacing) -> tuple[float, str]:
+        """An automatic start is the needle only if it moves as a needle going in does.
+
+        The needle bends as it goes in, so its cross-section moves along the
+        bend direction; a static echo (a calcification, a reverberation of the
+        probe) does not. The start is confirmed once the median of the last
+        :data:`_MOTION_FRAMES` found positions has moved ``start_motion``
+        (bend direction, bend sign) from the median of the first ones (at
+        most as many, within :data:`_MOTION_REFERENCE_DEPTH` of the first). Until
+        then, once the depth has advanced ``static_depth`` beyond the first
+        frame, the confidence falls linearly to 0 over another half of it.
+        Returns the confidence and the reason ("" when none).
+        """
+        cfg = self.config
+        k = 0 if cfg.bend_axis == "x" else 1
+        if not self._first_k:
+            self._start_depth = depth
+        if len(self._first_k) < _MOTION_FRAMES and depth - self._start_depth <= _MOTION_REFERENCE_DEPTH:
+            self._first_k.append(float(pos[k]))
+        self._recent_k.append(float(pos[k]))
+        moved = cfg.bend_sign * (np.median(self._recent_k) - np.median(self._first_k)) * spacing[k]
+        if moved >= cfg.start_motion:
+            self.start = "confirmed"
+            log.info("start confirmed: the tracked point moved %.2f mm along the bend direction", moved * 1e3)
+            return conf, ""
+        advance = depth - self._start_depth
+        excess = advance - cfg.static_depth
+        if excess <= 0:
+            return conf, ""
+        conf *= max(0.0, 1.0 - excess / (0.5 * cfg.static_depth))
+        reason = (f"the tracked point has not moved over {advance * 1e3:.0f} mm of insertion: a static echo, not "
+                  "the needle? Give its unbent position (axis_px, --axis-px)")
+        return conf, reason
+
+    def _observe(self, depth: float, defl: float, refit: bool = True) -> None:
+        """Add an observation and refit when due (and ``refit``)."""
         cfg, est = self.config, self._est
         if depth < cfg.min_observation_depth or depth > cfg.model.needle.length:
             return
@@ -310,7 +365,7 @@ class GuidanceCore:
         if not 0 < math.copysign(1, q) * defl < 0.98 * abs(reach):
             return  # not reachable by any k0 >= 0 (noise at shallow depth): not an observation
         self._add_bin(depth, defl)
-        if est.fit is not None and depth - est.fit_depth < cfg.refit_step:
+        if not refit or (est.fit is not None and depth - est.fit_depth < cfg.refit_step):
             return
         obs = self.observations
         try:
@@ -407,6 +462,8 @@ class GuidanceCore:
             status["final_low_mm"], status["final_high_mm"] = (
                 round(v * 1e3, 4) if math.isfinite(v) else "nan" for v in est.final_interval
             )
+        if cfg.probe == "follow":
+            status["start"] = self.start
         if cfg.probe == "fixed":
             status["probe_depth_mm"] = round(cfg.probe_depth * 1e3, 3)
             status["waiting"] = int(waiting)
