@@ -297,7 +297,7 @@ def _candidates_reference(filled, contrast, max_width_px, min_extent_px):
 def test_candidate_points_equal_a_per_column_loop(polarity):
     from skimage.filters import sobel
 
-    from needlebend.imaging.longitudinal import _candidates, _filled_contour, _local_contrast, enhance, wiener
+    from needlebend.imaging.segment_paper import _candidates, _filled_contour, _local_contrast, enhance, wiener
 
     sc = scene(polarity, 12)
     img, _ = longitudinal_image(sc, 12)
@@ -321,7 +321,7 @@ def test_candidate_points_equal_a_per_column_loop(polarity):
     fraction=st.floats(0.0, 1.2),
 )
 def test_fewest_points_over_is_the_smallest_sufficient_set(w, fraction):
-    from needlebend.imaging.longitudinal import _fewest_points_over
+    from needlebend.imaging.needle_fit import _fewest_points_over
 
     score = fraction * float(w.sum())
     k = _fewest_points_over(w, score)
@@ -335,7 +335,7 @@ def test_fewest_points_over_is_the_smallest_sufficient_set(w, fraction):
 
 @pytest.mark.parametrize("ratio, m", [(0.5, 2), (0.2, 2), (0.2, 3), (0.05, 3)])
 def test_ransac_trials_reach_the_confidence_and_no_fewer(ratio, m):
-    from needlebend.imaging.longitudinal import _ransac_trials
+    from needlebend.imaging.needle_fit import _ransac_trials
 
     n = _ransac_trials(ratio, m, 0.99)
     miss = lambda k: (1.0 - ratio**m) ** k  # noqa: E731 - chance that k samples all hold an outlier

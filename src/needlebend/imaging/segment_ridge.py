@@ -1,0 +1,336 @@
+r"""The needle in a real longitudinal frame: ridge evidence inside the scan region, judged RANSAC curves.
+
+``segment(..., method="ridge")`` (the default). On real B-mode frames the
+papers' Sobel candidates (:mod:`.segment_paper`) are dominated by the scan
+region's border, container walls and the bottom line; here:
+
+1. The image is cut to the scan region (:mod:`.region`, or the user's ROI)
+   and reduced so that the needle radius spans ~1.5–3 px (:func:`.ridge.work_scale`).
+2. Candidate points are ridge centres with a two-sided contrast
+   (:mod:`.ridge`) at least :data:`MIN_POINT_EVIDENCE` noise levels, outside a band of
+   ``border_band`` px along the region's border (the border is a step edge,
+   and a bright line along it -- the bottom edge, a wall against the probe --
+   is not a needle).
+3. Sequential RANSAC (:func:`.needle_fit.fit_needle`) with a *judge*: a curve
+   is rejected when most of its inliers hug the region's border (within
+   ``hug`` px) or when it spans the region wall to wall (both inlier ends
+   within ``wall_reach`` px of the region's edge along the curve and the
+   inliers covering 85 % of the curve's run inside the region: walls, skin,
+   the water surface and fascia cross the whole field of view, the needle
+   ends inside it; not applied to curves through a given entry, which may
+   reach across the image). Without a given entry a curve that starts at the region's edge
+   (within ``reach``) counts fully and any other 0.6 times (the needle enters
+   from outside the field of view). The best judged score wins.
+4. No needle when no curve survives, when the needle's mean evidence is
+   below :data:`MIN_EVIDENCE` or when its inliers cover less than
+   :data:`MIN_COVERAGE` of its span. Confidence:
+   ``coverage * min(1, snr / (2 MIN_EVIDENCE))``.
+5. The curve is shifted across to the needle's centre (:func:`_centre_offset`:
+   one radius below the upper edge of a bright needle, whose reverberation
+   tail and shadow lie below it and pull the ridge filter's centre down; the
+   middle of a dark one).
+6. The tip without an inserted length: along the fitted curve the contrast
+   profile (smoothed over two needle diameters; against the side above a
+   bright needle, both sides of a dark one) is followed from the entry; the tip is the last point above ``max(1, 0.4 x`` its median over
+   the inliers``)`` before a gap of ``gap`` px below it (the far end of the
+   inliers when the profile never rises above it).
+
+Entry without a given one: on the side of the curve's end nearer to the
+region's edge; when that end is within ``snap`` px of it (the border band, a
+diameter and a quarter gap), the point where the curve meets the edge, else
+where the contrast profile begins (step 6 walked back from the far end).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage as ndi
+
+from .needle_fit import Curve, QuadraticModel, arc_table, fit_needle
+from .ridge import image_noise, needle_sigmas, reduce, ridge_points, ridge_strength, work_scale
+
+__all__ = ["RidgeCurve", "ridge_curve", "MIN_EVIDENCE", "MIN_COVERAGE"]
+
+#: Least evidence (two-sided contrast over noise) of a candidate point.
+MIN_POINT_EVIDENCE = 1.5
+
+#: Mean two-sided contrast of the needle's inliers, in noise levels, below which there is no needle.
+MIN_EVIDENCE = 3.0
+
+#: Least fraction of the needle's span (its inliers' extent along u, in bins of one working pixel) holding inliers.
+MIN_COVERAGE = 0.7
+
+
+@dataclass(frozen=True)
+class RidgeCurve:
+    """The needle found by :func:`ridge_curve`, in (u, v) pixels of the cropped image."""
+
+    curve: Curve
+    polarity: str
+    snr: float
+    coverage: float
+    confidence: float
+    u_entry: float
+    direction: float
+    u_tip: float | None
+
+
+class _Geometry:
+    """The working grid: scale, region mask and border distance, and pixel <-> working conversions."""
+
+    def __init__(self, img, mask, h, settings, axis):
+        self.radius_px = settings.needle_radius_m / h
+        self.f = work_scale(self.radius_px)
+        self.rw = self.radius_px / self.f
+        self.axis = axis
+        f = self.f
+        self.work = reduce(img, f)
+        wr, wc = self.work.shape
+        self.mask = np.ascontiguousarray(mask[f // 2 :: f, f // 2 :: f][:wr, :wc])
+        self.dist = ndi.distance_transform_edt(np.pad(self.mask, 1))[1:-1, 1:-1]
+        self.band_w = math.ceil(3.2 * self.rw) + 1  # two widest ridge scales: the border's filter footprint
+        self.valid = self.dist > self.band_w
+        self.gap = max(20.0, 8.0 * self.radius_px)
+        self.hug = (self.band_w * f) + 2.0 * self.radius_px + 6.0
+        self.reach = self.hug + 0.5 * self.gap
+        self.wall_reach = self.band_w * f + 0.5 * self.gap
+        self.snap = self.band_w * f + 2.0 * self.radius_px + 0.25 * self.gap
+        self.extent = img.shape[1] if axis == "x" else img.shape[0]
+
+    def to_px(self, k):
+        return self.f * np.asarray(k, dtype=float) + 0.5 * (self.f - 1)
+
+    def to_work(self, p):
+        return (np.asarray(p, dtype=float) - 0.5 * (self.f - 1)) / self.f
+
+    def uv_to_rc(self, u, v):
+        """Working (row, col) of crop pixels (u, v)."""
+        x, y = (u, v) if self.axis == "x" else (v, u)
+        return self.to_work(y), self.to_work(x)
+
+    def inside_run(self, model: QuadraticModel, u_mid: float) -> tuple[float, float]:
+        """The stretch of ``u`` around ``u_mid`` along which the curve stays inside the region."""
+        uu = np.arange(0.0, self.extent, float(self.f))
+        r, c = self.uv_to_rc(uu, model(uu))
+        ri, ci = np.round(r).astype(int), np.round(c).astype(int)
+        ok = (ri >= 0) & (ri < self.mask.shape[0]) & (ci >= 0) & (ci < self.mask.shape[1])
+        ok[ok] = self.mask[ri[ok], ci[ok]]
+        k = int(np.clip(np.searchsorted(uu, u_mid), 0, uu.size - 1))
+        if not ok[k]:
+            return float(u_mid), float(u_mid)
+        lo = k
+        while lo > 0 and ok[lo - 1]:
+            lo -= 1
+        hi = k
+        while hi < uu.size - 1 and ok[hi + 1]:
+            hi += 1
+        return float(uu[lo]), float(uu[hi])
+
+
+def _judge(geo: _Geometry, border_dist: np.ndarray, entry_uv):
+    """The factor of a curve (module docstring, step 3)."""
+
+    def judge(curve: Curve) -> float:
+        d = border_dist[curve.inliers]
+        if np.mean(d < geo.hug) > 0.5:
+            return 0.0  # hugs the border
+        lo, hi = geo.inside_run(curve.model, 0.5 * (curve.u_min + curve.u_max))
+        ends = curve.u_min - lo <= geo.wall_reach and hi - curve.u_max <= geo.wall_reach
+        if entry_uv is None and ends and curve.u_max - curve.u_min >= 0.85 * (hi - lo):
+            return 0.0  # wall to wall (a curve through a given entry is not a wall)
+        if entry_uv is None and not (curve.u_min - lo <= geo.reach or hi - curve.u_max <= geo.reach):
+            return 0.6
+        return 1.0
+
+    return judge
+
+
+def _coverage(u: np.ndarray, u_from: float, u_to: float, step: float) -> float:
+    """Fraction of the bins of ``step`` between ``u_from`` and ``u_to`` holding a point."""
+    lo, hi = min(u_from, u_to), max(u_from, u_to)
+    n = max(1, int(math.floor((hi - lo) / step)) + 1)
+    bins = np.unique(np.clip(((u - lo) / step).astype(int), 0, n - 1))
+    return float(bins.size) / n
+
+
+def _contrast_profile(geo: _Geometry, smoothed, model, u0, u1, sign, noise):
+    """Two-sided contrast / noise along the curve from u0 to u1, one sample a working px: (u, profile)."""
+    uu, s = arc_table(model, u0, u1, step=0.5)
+    grid = np.arange(0.0, s[-1] + 1e-9, float(geo.f))
+    ug = np.interp(grid, s, uu)
+    vg = model(ug)
+    slope = model.slope(ug)
+    norm = np.sqrt(1.0 + slope**2)
+    nu, nv = -slope / norm, 1.0 / norm
+    d = (2.0 * geo.rw + max(0.5, 0.5 * geo.rw)) * geo.f
+
+    def at(offset):
+        r, c = geo.uv_to_rc(ug + offset * nu, vg + offset * nv)
+        return ndi.map_coordinates(smoothed, np.stack([r, c]), order=1, mode="nearest")
+
+    centre, a, b = at(0.0), at(d), at(-d)
+    # a bright needle against the side above it (its reverberations and shadow lie below)
+    prof = (centre - b) / noise if sign > 0 else np.minimum(b - centre, a - centre) / noise
+    width = max(1, int(round(4.0 * geo.rw)))
+    return ug, ndi.uniform_filter1d(prof, width, mode="nearest")
+
+
+def _profile_tip(geo, smoothed, curve, u_entry, direction, sign, noise) -> float | None:
+    """Step 5 of the module docstring."""
+    u_end = (geo.extent - 1.0) if direction > 0 else 0.0
+    if abs(u_end - u_entry) < 4:
+        return None
+    ug, prof = _contrast_profile(geo, smoothed, curve.model, u_entry, u_end, sign, noise)
+    on = (ug >= curve.u_min) & (ug <= curve.u_max)
+    if np.count_nonzero(on) < 3:
+        return None
+    thr = max(1.0, 0.4 * float(np.median(prof[on])))
+    r, c = geo.uv_to_rc(ug, curve.model(ug))
+    ri, ci = np.round(r).astype(int), np.round(c).astype(int)
+    inside = (ri >= 0) & (ri < geo.mask.shape[0]) & (ci >= 0) & (ci < geo.mask.shape[1])
+    inside[inside] = geo.dist[ri[inside], ci[inside]] > 1
+    above = (prof >= thr) & inside
+    gap_n = max(2, int(math.ceil(geo.gap / geo.f)))
+    start = int(np.flatnonzero(on)[0])
+    last, below = None, 0
+    for i in range(start, ug.size):
+        if above[i]:
+            last, below = i, 0
+        else:
+            below += 1
+            if below >= gap_n or not inside[i]:
+                break
+    return None if last is None else float(ug[last])
+
+
+def _centre_offset(crop, model: QuadraticModel, u_lo: float, u_hi: float, axis: str, radius_px: float, sign: float) -> float:
+    """Across-curve shift (px, in v) that centres the curve on the needle.
+
+    The image is averaged along the curve into one cross profile ``P(t)``
+    (``t`` along the normal, positive downwards). A bright (ultrasound)
+    needle is centred one radius below its upper edge, the steepest rise of
+    ``P`` within [-2r, r]: the upper wall's echo is its sharpest feature,
+    while reverberations and the shadow lie below it and pull the ridge
+    filter's centre down. A dark (camera) needle is symmetric: the box of its
+    diameter with the largest two-sided contrast. The shift stays within +-r.
+    """
+    r = max(radius_px, 1.0)
+    uu = np.arange(u_lo, u_hi + 1e-9, 2.0)
+    if uu.size < 3:
+        return 0.0
+    vv, slope = model(uu), model.slope(uu)
+    norm = np.sqrt(1.0 + slope**2)
+    nu, nv = -slope / norm, 1.0 / norm
+    step = 0.5
+    t = np.arange(-3.0 * r, 3.0 * r + 1e-9, step)
+    pu = uu[None, :] + t[:, None] * nu[None, :]
+    pv = vv[None, :] + t[:, None] * nv[None, :]
+    coords = np.stack([pv.ravel(), pu.ravel()]) if axis == "x" else np.stack([pu.ravel(), pv.ravel()])
+    prof = sign * ndi.map_coordinates(crop, coords, order=1, mode="nearest").reshape(t.size, uu.size).mean(axis=1)
+    if sign > 0:
+        grad = np.gradient(ndi.gaussian_filter1d(prof, max(1.0, 0.25 * r / step)), step)
+        score = np.where((t >= -2.0 * r) & (t <= r), grad, -np.inf)
+        shift_of = lambda tt: tt + r  # noqa: E731 - the centre is one radius below the upper edge
+    else:
+        cs = np.r_[0.0, np.cumsum(prof)]
+        k = max(1, int(round(r / step)))
+        i = np.arange(t.size)
+        lo, hi = np.clip(i - k, 0, t.size), np.clip(i + k, 0, t.size)
+        lo2, hi2 = np.clip(i - 2 * k, 0, t.size), np.clip(i + 2 * k, 0, t.size)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            inside = (cs[hi] - cs[lo]) / (hi - lo)
+            above = (cs[lo] - cs[lo2]) / (lo - lo2)
+            below = (cs[hi2] - cs[hi]) / (hi2 - hi)
+        score = np.where((np.abs(t) <= r) & (lo2 < lo) & (hi < hi2), np.minimum(inside - above, inside - below), -np.inf)
+        shift_of = lambda tt: tt  # noqa: E731
+    j = int(np.argmax(score))
+    if not np.isfinite(score[j]):
+        return 0.0
+    o = float(t[j])
+    if 0 < j < t.size - 1 and np.isfinite(score[j - 1]) and np.isfinite(score[j + 1]):
+        a, b, c = score[j - 1], score[j], score[j + 1]
+        den = a - 2 * b + c
+        if den < 0:
+            o += step * 0.5 * (a - c) / den
+    o = float(np.clip(shift_of(o), -r, r))
+    return o * float(np.median(norm))
+
+def _entry_side(geo: _Geometry, curve: Curve, entry_uv):
+    """(u_entry, direction): the given entry, else the region's edge next to the nearer end (None when too far)."""
+    if entry_uv is not None:
+        u_entry = float(entry_uv[0])
+        return u_entry, (1.0 if abs(curve.u_max - u_entry) >= abs(u_entry - curve.u_min) else -1.0)
+    lo, hi = geo.inside_run(curve.model, 0.5 * (curve.u_min + curve.u_max))
+    d_lo, d_hi = curve.u_min - lo, hi - curve.u_max
+    if d_lo <= d_hi:
+        return (lo if d_lo <= geo.snap else None), 1.0
+    return (hi if d_hi <= geo.snap else None), -1.0
+
+
+def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, settings) -> RidgeCurve:
+    """Steps 1–6 of the module docstring on the cropped image ``img`` and its region ``mask``.
+
+    Raises
+    ------
+    NoNeedle
+        (a ValueError) with the reason, when there is no needle.
+    """
+    from .longitudinal import NoNeedle
+
+    geo = _Geometry(np.asarray(img, dtype=np.float32), mask, h, settings, axis)
+    smoothed = ndi.gaussian_filter(geo.work, max(0.5, 0.5 * geo.rw))
+    noise = image_noise(smoothed, geo.rw, geo.mask)
+    tries = ("dark", "bright") if polarity == "auto" else (polarity,)
+    resid = max(float(settings.residual_px), 0.8 * geo.f)
+    best, reasons = None, []
+    strengths = ridge_strength(geo.work, needle_sigmas(geo.rw), tries)
+    for pol in tries:
+        pts = ridge_points(geo.work, geo.rw, pol, geo.valid, MIN_POINT_EVIDENCE, noise, smoothed=smoothed, strength=strengths[pol])
+        x, y = geo.to_px(pts.cols), geo.to_px(pts.rows)
+        u, v = (x, y) if axis == "x" else (y, x)
+        if u.size < settings.min_inliers:
+            reasons.append(f"too few {pol} line pixels in the scan region")
+            continue
+        border = geo.dist[pts.rows.astype(int), pts.cols.astype(int)] * geo.f
+        floor = best[0].score if best is not None else 0.0
+        try:
+            curve = fit_needle(u, v, pts.evidence, geo.extent, settings, entry_uv, geo.radius_px, min_score=floor,
+                               judge=_judge(geo, border, entry_uv), residual_px=resid)
+        except ValueError:
+            reasons.append(f"every {pol} line found hugs the scan region's border, spans it wall to wall"
+                           + (" or misses the entry point" if entry_uv is not None else ""))
+            continue
+        if best is None or curve.score > best[0].score:
+            best = (curve, pol, u)
+    if best is None:
+        raise NoNeedle("no needle found: " + "; ".join(reasons))
+    curve, pol, u = best
+    snr = curve.evidence / curve.inliers.size
+    u_entry, direction = _entry_side(geo, curve, entry_uv)
+    coverage = _coverage(u[curve.inliers], curve.u_min, curve.u_max, geo.f)
+    if (curve.u_max - curve.u_min) * h < settings.min_extent_m:
+        raise NoNeedle(f"no needle found: the best line is {(curve.u_max - curve.u_min) * h * 1e3:.1f} mm long "
+                       f"(needs {settings.min_extent_m * 1e3:g} mm)")
+    if snr < MIN_EVIDENCE:
+        raise NoNeedle(f"no needle found: the best line stands only {snr:.1f} noise levels out (needs {MIN_EVIDENCE:g})")
+    if coverage < MIN_COVERAGE:
+        raise NoNeedle(f"no needle found: the best line is broken (line pixels along {100 * coverage:.0f} % of it, "
+                       f"needs {100 * MIN_COVERAGE:g} %)")
+    sign = 1.0 if pol == "bright" else -1.0
+    shift = _centre_offset(np.asarray(img, dtype=np.float32), curve.model, curve.u_min, curve.u_max, axis, geo.radius_px, sign)
+    c0, c1, c2 = curve.model.coef
+    curve = dataclasses.replace(curve, model=QuadraticModel((c0 + shift, c1, c2)))
+    if u_entry is None:  # the needle starts inside the region: where its profile begins, walking back from the far end
+        far = curve.u_max if direction > 0 else curve.u_min
+        u_entry = _profile_tip(geo, smoothed, curve, far, -direction, sign, noise)
+        if u_entry is None:
+            u_entry = curve.u_min if direction > 0 else curve.u_max
+    u_tip = _profile_tip(geo, smoothed, curve, u_entry, direction, sign, noise)
+    if u_tip is None:  # the profile never rose above its threshold: the far end of the inliers
+        u_tip = curve.u_max if direction > 0 else curve.u_min
+    confidence = float(np.clip(coverage, 0.0, 1.0) * min(1.0, snr / (2.0 * MIN_EVIDENCE)))
+    return RidgeCurve(curve, pol, float(snr), float(coverage), confidence, float(u_entry), float(direction), u_tip)
