@@ -164,8 +164,12 @@ def test_track_us_overlay_never_replaces_an_input(group, us, tmp_path):
         (["--start-px", "10"], ["--start-px must be X,Y in pixels"]),
         (["--start-px", "inf,3"], ["--start-px must be finite"]),
         (["--needle-radius-mm", "0"], ["--needle-radius-mm must be in (0, 10] mm"]),
-        (["--needle-radius-mm", "3"], ["ROI", "is larger than the image (200x160 px)"]),
-        (["--needle-radius-mm", "0.01"], ["ROI (10 needle radii) is under 5 px"]),
+        (["--needle-radius-mm", "3"], ["tracking window", "is larger than the 200x160 px image"]),
+        (["--needle-radius-mm", "0.01"], ["tracking window (10 needle radii) is 1.0 px, under 5 px"]),
+        (["--roi", "0,0,300,100"], ["roi (0, 0, 300, 100) is outside the 200x160 px image"]),
+        (["--roi", "10,10,10,100"], ["roi (10, 10, 10, 100) is empty"]),
+        (["--roi", "10,10,13,100"], ["under 5 px on a side", "200x160 px image"]),
+        (["--roi", "1,2,3"], ["--roi must be X0,Y0,X1,Y1"]),
     ],
 )
 def test_track_us_bad_input(group, us, extra, needles):
@@ -253,11 +257,56 @@ def test_segment_rejects_multiframe_and_unreadable(group, us, tmp_path):
     assert_usage_error(group, ["segment", tmp_path, "--mm-per-px", "0.2"], "is a directory")
 
 
-def test_segment_without_a_needle(group, tmp_path):
+def test_segment_without_a_needle_exits_1_with_the_reason(group, tmp_path):
     rng = np.random.default_rng(0)
     path = tmp_path / "noise.png"
     iio.imwrite(path, rng.integers(100, 140, (120, 160), dtype=np.uint8))
-    assert_usage_error(group, ["segment", path, "--mm-per-px", "0.2"], "no needle")
+    res = run(group, "segment", path, "--mm-per-px", "0.2")
+    assert res.exit_code == 1 and "no needle" in res.output and "Traceback" not in res.output
+    res = run(group, "segment", path, "--mm-per-px", "0.2", "--json")
+    assert res.exit_code == 1
+    out = json.loads(res.output)
+    assert out["found"] is False and "no needle" in out["reason"] and out["confidence"] == 0.0
+
+
+@pytest.mark.parametrize("mm", ["1e-9", "1e-300", "1e-7", "5"])
+def test_segment_absurd_pixel_spacing_is_one_line(group, cam, mm):
+    """issue 12: 1e-9 / 1e-300 gave a traceback and 1e-7 ran for more than a minute."""
+    assert_usage_error(group, ["segment", cam["png"], "--mm-per-px", mm], str(cam["png"]), "makes the needle radius")
+
+
+def test_segment_errors_name_the_file(group, tmp_path):
+    path = tmp_path / "flat.png"
+    iio.imwrite(path, np.full((60, 80), 90, dtype=np.uint8))
+    assert_usage_error(group, ["segment", path, "--mm-per-px", "0.2"], str(path), "image is flat")
+
+
+def test_segment_roi_is_applied_and_checked(group, cam):
+    full = json.loads(run(group, "segment", cam["png"], "--mm-per-px", "0.2", "--entry-px", "30,100", "--json").output)
+    cut = json.loads(run(group, "segment", cam["png"], "--mm-per-px", "0.2", "--entry-px", "30,100", "--roi", "20,40,320,200", "--json").output)
+    assert cut["region_px"][:2] == [20, 40]
+    assert np.hypot(*(np.subtract(cut["tip_px"], full["tip_px"]))) < 3.0
+    assert_usage_error(group, ["segment", cam["png"], "--mm-per-px", "0.2", "--roi", "0,0,400,100"], "outside the 320x240 px image")
+    assert_usage_error(group, ["segment", cam["png"], "--mm-per-px", "0.2", "--roi", "0,0,4,100"], "under 5 px")
+    assert_usage_error(group, ["segment", cam["png"], "--mm-per-px", "0.2", "--roi", "50,0,300,200", "--entry-px", "30,100"],
+                       "outside the region searched")
+
+
+def test_segment_paper_method_is_selectable(group, cam):
+    out = json.loads(run(group, "segment", cam["png"], "--mm-per-px", "0.2", "--entry-px", "30,100", "--inserted-length-mm", "50",
+                         "--method", "paper", "--json").output)
+    assert out["evidence"] == "paper"
+    truth = cam["truth"]
+    assert np.hypot(*(np.subtract(out["tip_px"], truth.tip_px))) < 3.0
+
+
+def test_track_us_roi_gives_the_same_track(group, us):
+    full = json.loads(run(group, "track-us", us["mha"], "--json").output)
+    cut = json.loads(run(group, "track-us", us["mha"], "--roi", "40,20,200,150", "--json").output)
+    for a, b in zip(full["frames"], cut["frames"]):
+        assert a["found"] == b["found"]
+        if a["found"]:
+            assert abs(a["x_mm"] - b["x_mm"]) < 0.15 and abs(a["y_mm"] - b["y_mm"]) < 0.15
 
 
 def test_segment_spacing_from_a_plus_file(group, cam, tmp_path):

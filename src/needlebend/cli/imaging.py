@@ -3,20 +3,25 @@
 :func:`register` adds both to the main ``needlebend`` group::
 
     needlebend track-us FRAMES... --pixel-spacing-mm 0.1 [--start-px X,Y] [--needle-radius-mm 0.635]
-                                  [--json] [--overlay out_dir/] [--force]
+                                  [--roi X0,Y0,X1,Y1] [--json] [--overlay out_dir/] [--force] [--csv ...]
     needlebend segment IMAGE --mm-per-px 0.2 [--entry-px X,Y] [--inserted-length-mm 80]
-                             [--polarity dark|bright|auto] [--json] [--overlay out.png] [--force]
+                             [--polarity dark|bright|auto] [--roi X0,Y0,X1,Y1] [--method ridge|paper]
+                             [--scan-region auto|none] [--json] [--overlay out.png] [--force] [--csv ...]
 
 Lengths are mm and positions pixels on the command line (the option names
 say so); the library works in metres. The pixel spacing comes from the
 option when given, else from the file (DICOM, PLUS metafile, NRRD); one of the
 two is required. ``--json`` prints one JSON object (missing frames have
-``null`` positions); otherwise rich tables for people.
+``null`` positions); otherwise rich tables for people. The rules (ROI,
+tracking window, "no needle") and the overlays live in the library
+(:mod:`needlebend.imaging.region`, :mod:`needlebend.imaging.overlays`); these
+commands only parse and print. ``segment`` exits with 1 and the reason when
+the image holds no needle (``"found": false`` with ``--json``).
 
 Errors
 ------
 Bad input -- an unreadable file, a spacing out of range, a start or entry
-point outside the image, an ROI larger than the image, an inserted length
+point outside the image, a bad ROI, a tracking window larger than the image, an inserted length
 longer than the visible needle -- is raised as :class:`click.UsageError`
 with one line naming the option and the allowed range; the main entry point
 prints ``error: <message>`` and exits with 2. Overlays never replace an input
@@ -59,6 +64,19 @@ def _pair(name: str, text: str | None) -> tuple[float, float] | None:
     if not (math.isfinite(x) and math.isfinite(y)):
         raise click.UsageError(f"{name} must be finite (got {text!r})")
     return x, y
+
+
+def _roi(text: str | None) -> tuple[float, float, float, float] | None:
+    """Parse ``--roi X0,Y0,X1,Y1`` (four numbers; the library checks them against the image)."""
+    if text is None:
+        return None
+    try:
+        vals = tuple(float(p) for p in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
+        raise click.UsageError(f"--roi must be X0,Y0,X1,Y1 in pixels, e.g. 60,40,600,460 (got {text!r})")
+    return vals
 
 
 def _spacing_mm(name: str, text: str | None) -> tuple[float, float] | None:
@@ -111,25 +129,6 @@ def _resolve_spacing_m(option: str, given_mm, seq) -> tuple[tuple[float, float],
     return seq.spacing_m, "file"
 
 
-def _rgb(frame: np.ndarray) -> np.ndarray:
-    """A grey frame as uint8 RGB for drawing."""
-    from skimage.exposure import rescale_intensity
-
-    f = np.asarray(frame)
-    if f.dtype != np.uint8:
-        f = rescale_intensity(f.astype(float), out_range=(0, 255)).astype(np.uint8)
-    return np.repeat(f[..., None], 3, axis=-1)
-
-
-def _cross(img, x, y, size, colour):
-    rows, cols = img.shape[:2]
-    xi, yi = int(round(x)), int(round(y))
-    for d in range(-size, size + 1):
-        for px, py in ((xi + d, yi), (xi, yi + d)):
-            if 0 <= px < cols and 0 <= py < rows:
-                img[py, px] = colour
-
-
 def _echo(table_rows, title, columns, lines=()):
     from rich.console import Console
     from rich.table import Table
@@ -155,17 +154,20 @@ def _num(x, fmt="{:.3f}"):
 @click.option("--pixel-spacing-mm", "spacing_text", help="Pixel size, mm: S or X,Y (default: from the file).")
 @click.option("--start-px", "start_text", help="Needle position in the first frame, X,Y pixels (default: automatic).")
 @click.option("--needle-radius-mm", type=float, default=0.635, show_default=True, help="Outer needle radius, mm.")
+@click.option("--roi", "roi_text", help="Region of interest X0,Y0,X1,Y1 px (X1, Y1 exclusive): frames are cut to it first.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.option("--overlay", "overlay_dir", type=click.Path(path_type=Path), help="Folder for overlay PNGs (ROI and found point).")
 @click.option("--force", is_flag=True, help="Replace existing overlay files (and --csv).")
 @track_us_csv_options
-def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, as_json, overlay_dir, force, csv_path,
+def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, roi_text, as_json, overlay_dir, force, csv_path,
                  depth_transform, depth_direction):
     """Track the needle's cross-section through transverse ultrasound FRAMES (images, video, DICOM, PLUS)."""
-    from ..imaging.transverse import roi_half_size_px, track
+    from ..imaging.region import check_tracking_window, track_in_roi
+    from ..imaging.transverse import track
 
     spacing_mm = _spacing_mm("--pixel-spacing-mm", spacing_text)
     start = _pair("--start-px", start_text)
+    roi = _roi(roi_text)
     _in_range("--needle-radius-mm", needle_radius_mm, 0.0, MAX_RADIUS_MM, "mm")
     csv_out = output_file("--csv", csv_path, force, (".csv",), frames) if csv_path is not None else None
     seq = _read(frames)
@@ -175,17 +177,10 @@ def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, as_json, ov
         raise click.UsageError(
             f"--start-px must be inside the image, x in [0, {cols - 1}] and y in [0, {rows - 1}] px (got {start_text})"
         )
-    half = roi_half_size_px(needle_radius_mm * 1e-3, spacing_m)
-    if 2 * half[0] + 1 > cols or 2 * half[1] + 1 > rows:
-        raise click.UsageError(
-            f"the ROI (10 needle radii = {2 * half[0] + 1}x{2 * half[1] + 1} px) is larger than the image "
-            f"({cols}x{rows} px): check --pixel-spacing-mm and --needle-radius-mm"
-        )
-    width_px = 10.0 * needle_radius_mm * 1e-3 / max(spacing_m)
-    if width_px < 5.0:
-        raise click.UsageError(
-            f"the ROI (10 needle radii) is under 5 px ({width_px:.1f} px): check --pixel-spacing-mm and --needle-radius-mm"
-        )
+    try:
+        check_tracking_window(needle_radius_mm * 1e-3, spacing_m, seq.shape)
+    except ValueError as exc:
+        raise click.UsageError(f"{exc} (--pixel-spacing-mm, --needle-radius-mm)") from None
     targets = []
     if overlay_dir is not None:
         if overlay_dir.exists() and not overlay_dir.is_dir():
@@ -199,9 +194,13 @@ def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, as_json, ov
         if existing and not force:
             raise click.UsageError(f"--overlay {str(existing[0])!r} exists; pass --force to replace it")
     try:
-        result = track(seq.frames, spacing_m, needle_radius_mm * 1e-3, start_px=start, origin_m=seq.origin_m)
+        if roi is None:
+            result = track(seq.frames, spacing_m, needle_radius_mm * 1e-3, start_px=start, origin_m=seq.origin_m)
+        else:
+            result = track_in_roi(seq.frames, spacing_m, roi, needle_radius_m=needle_radius_mm * 1e-3, start_px=start,
+                                  origin_m=seq.origin_m)
     except ValueError as exc:
-        raise click.UsageError(str(exc).splitlines()[0]) from None
+        raise click.UsageError(f"{seq.source}: {str(exc).splitlines()[0]}") from None
 
     if targets:
         _write_track_overlays(seq, result, targets, overlay_dir, needle_radius_mm * 1e-3 / np.asarray(spacing_m))
@@ -263,25 +262,15 @@ def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, as_json, ov
 
 def _write_track_overlays(seq, result, targets, folder: Path, r_px):
     import imageio.v3 as iio
-    from skimage.draw import circle_perimeter, rectangle_perimeter
+
+    from ..imaging.overlays import track_overlay
 
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise click.UsageError(f"--overlay {str(folder)!r}: cannot create it ({exc.strerror})") from None
-    rows, cols = seq.shape
     for i, target in enumerate(targets):
-        img = _rgb(seq.frames[i])
-        c0, r0, c1, r1 = (int(v) for v in result.roi_px[i])
-        colour = (255, 210, 0) if result.found[i] else (255, 60, 60)
-        rr, cc = rectangle_perimeter((r0, c0), end=(r1 - 1, c1 - 1), shape=(rows, cols), clip=True)
-        img[rr, cc] = colour
-        if result.found[i]:
-            rad = max(2, int(round(float(np.mean(r_px)))))
-            rr, cc = circle_perimeter(int(round(result.y_px[i])), int(round(result.x_px[i])), rad, shape=(rows, cols))
-            img[rr, cc] = (0, 255, 80)
-            _cross(img, result.x_px[i], result.y_px[i], 2, (0, 255, 80))
-        iio.imwrite(target, img)
+        iio.imwrite(target, track_overlay(seq.frames[i], result, i, float(np.mean(r_px))))
 
 
 # ---------------------------------------------------------------------- segment
@@ -291,19 +280,29 @@ def _write_track_overlays(seq, result, targets, folder: Path, r_px):
 @click.option("--entry-px", "entry_text", help="Where the needle enters the tissue, X,Y pixels.")
 @click.option("--inserted-length-mm", type=float, help="Inserted length; the tip is then found by arc length.")
 @click.option("--polarity", type=click.Choice(["dark", "bright", "auto"]), default="auto", show_default=True)
+@click.option("--roi", "roi_text", help="Region of interest X0,Y0,X1,Y1 px (X1, Y1 exclusive): the image is cut to it first.")
+@click.option("--method", type=click.Choice(["ridge", "paper"]), default="ridge", show_default=True,
+              help="Candidate pixels: ridge filter in the scan region, or the papers' Sobel pipeline (baseline).")
+@click.option("--scan-region", type=click.Choice(["auto", "none"]), default="auto", show_default=True,
+              help="Detect the ultrasound scan region (ridge method), or search the whole image / ROI.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.option("--overlay", "overlay_path", type=click.Path(path_type=Path), help="PNG with the fitted curve and the tip.")
 @click.option("--force", is_flag=True, help="Replace an existing overlay (and --csv).")
 @segment_csv_options
-def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, as_json, overlay_path, force, csv_path,
-                depth_mm, insertion_direction, reference_image):
-    """Segment the needle and find its tip in one longitudinal IMAGE (camera or ultrasound)."""
-    from ..imaging.longitudinal import segment
+def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, roi_text, method, scan_region, as_json,
+                overlay_path, force, csv_path, depth_mm, insertion_direction, reference_image):
+    """Segment the needle and find its tip in one longitudinal IMAGE (ultrasound or camera).
+
+    Exit code 1 with the reason when there is no needle in the image (JSON:
+    ``"found": false``); 2 for bad input.
+    """
+    from ..imaging.longitudinal import NoNeedle, segment
 
     spacing_mm = _spacing_mm("--mm-per-px", spacing_text)
     if spacing_mm is not None and spacing_mm[0] != spacing_mm[1]:
         raise click.UsageError(f"--mm-per-px must be one value (square pixels) (got {spacing_text!r})")
     entry = _pair("--entry-px", entry_text)
+    roi = _roi(roi_text)
     _in_range("--inserted-length-mm", inserted_length_mm, 0.0, MAX_LENGTH_MM, "mm")
     if overlay_path is not None:
         output_file("--overlay", overlay_path, force, (".png",), [image])
@@ -323,29 +322,48 @@ def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, a
             f"--entry-px must be inside the image, x in [0, {cols - 1}] and y in [0, {rows - 1}] px (got {entry_text})"
         )
     length_m = None if inserted_length_mm is None else inserted_length_mm * 1e-3
+    options = dict(roi=roi, method=method, scan_region=scan_region)
     try:
-        seg = segment(seq.frames[0], h, entry_px=entry, inserted_length_m=length_m, polarity=polarity, origin_m=seq.origin_m)
+        seg = segment(seq.frames[0], h, entry_px=entry, inserted_length_m=length_m, polarity=polarity, origin_m=seq.origin_m,
+                      **options)
+    except NoNeedle as exc:
+        reason = str(exc).splitlines()[0]
+        if as_json:
+            click.echo(json.dumps({"found": False, "reason": reason, "confidence": 0.0, "source": str(image)}))
+        else:
+            click.echo(f"{image}: {reason}", err=True)
+        raise click.exceptions.Exit(1) from None
     except ValueError as exc:
-        raise click.UsageError(str(exc).splitlines()[0]) from None
+        raise click.UsageError(f"{image}: {str(exc).splitlines()[0]}") from None
     if overlay_path is not None:
-        _write_segment_overlay(seq.frames[0], seg, overlay_path)
+        import imageio.v3 as iio
+
+        from ..imaging.overlays import segmentation_overlay
+
+        iio.imwrite(overlay_path, segmentation_overlay(seq.frames[0], seg))
     ref_seg = None
     if reference_image is not None:  # the straight needle, segmented like the image: the unbent axis
         ref = _read([reference_image])
         try:
-            ref_seg = segment(ref.frames[0], h, entry_px=entry, polarity=polarity, origin_m=seq.origin_m)
+            ref_seg = segment(ref.frames[0], h, entry_px=entry, polarity=polarity, origin_m=seq.origin_m, **options)
         except ValueError as exc:
             raise click.UsageError(f"--reference-image: {str(exc).splitlines()[0]}") from None
     shaft = segment_output(seg, h, seq.origin_m, csv_out, depth_mm, insertion_direction, ref_seg)
+    _print_segmentation(image, seg, shaft, h, source, cols, rows, seq.origin_m, overlay_path, as_json)
 
+
+def _print_segmentation(image, seg, shaft, h, source, cols, rows, origin_m, overlay_path, as_json):
+    region = seg.region
     curve = seg.curve_px[:: max(1, len(seg.curve_px) // 400)]
     if not np.allclose(curve[-1], seg.curve_px[-1]):
         curve = np.vstack([curve, seg.curve_px[-1]])
     out = {
+        "found": True,
         "tip_px": [round(float(v), 2) for v in seg.tip_px],
         "tip_mm": [round(float(v) * 1e3, 3) for v in seg.tip_m],
         "curve": [[round(float(x), 2), round(float(y), 2)] for x, y in curve],
         "method": seg.method,
+        "evidence": seg.evidence,
         "polarity": seg.polarity,
         "entry_px": [round(float(v), 2) for v in seg.entry_px],
         "length_mm": round(seg.length_px * h * 1e3, 3),
@@ -353,6 +371,9 @@ def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, a
         "spacing_from": source,
         "inliers": seg.inliers,
         "snr": round(seg.snr, 2),
+        "confidence": round(seg.confidence, 3),
+        "scan_region": None if region is None else region.kind,
+        "region_px": None if region is None else [int(v) for v in region.bbox_px],
         "tip_deflection_mm": round(shaft.tip_deflection * 1e3, 4),
         "axis_from": shaft.axis_from,
     }
@@ -361,9 +382,11 @@ def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, a
     if as_json:
         click.echo(json.dumps(out))
         return
+    where = "" if region is None else f"; searched the {region.kind} {tuple(int(v) for v in region.bbox_px)} px"
     lines = [
-        f"[bold]{image}[/bold]: {cols}x{rows} px, {h * 1e3:g} mm/px ({source})",
-        f"needle {seg.polarity}, tip by {seg.method}, {seg.inliers} RANSAC inliers, {seg.snr:.1f} noise levels out",
+        f"[bold]{image}[/bold]: {cols}x{rows} px, {h * 1e3:g} mm/px ({source}){where}",
+        f"needle {seg.polarity} ({seg.evidence}), tip by {seg.method}, {seg.inliers} RANSAC inliers, "
+        f"{seg.snr:.1f} noise levels out, confidence {seg.confidence:.2f}",
     ]
     if overlay_path is not None:
         lines.append(f"overlay: {overlay_path}")
@@ -373,23 +396,10 @@ def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, a
     ]
     if seg.intensity_tip_px is not None and seg.method != "intensity":
         ix, iy = seg.intensity_tip_px
-        rows_out.append(("tip (intensity check)", f"{ix:.1f}", f"{iy:.1f}", f"{(seq.origin_m[0] + ix * h) * 1e3:.2f}", f"{(seq.origin_m[1] + iy * h) * 1e3:.2f}"))
+        rows_out.append(("tip (intensity check)", f"{ix:.1f}", f"{iy:.1f}", f"{(origin_m[0] + ix * h) * 1e3:.2f}", f"{(origin_m[1] + iy * h) * 1e3:.2f}"))
     rows_out.append(("arc length entry→tip", "", "", f"{seg.length_px * h * 1e3:.2f}", ""))
     rows_out.append((f"tip deflection from the axis ({shaft.axis_from})", "", "", f"{shaft.tip_deflection * 1e3:.3f}", ""))
     _echo(rows_out, "needle", ["point", "x px", "y px", "x mm", "y mm"], lines)
-
-
-def _write_segment_overlay(frame, seg, path: Path):
-    import imageio.v3 as iio
-
-    img = _rgb(frame)
-    rows, cols = img.shape[:2]
-    pts = np.round(seg.curve_px).astype(int)
-    ok = (pts[:, 0] >= 0) & (pts[:, 0] < cols) & (pts[:, 1] >= 0) & (pts[:, 1] < rows)
-    img[pts[ok, 1], pts[ok, 0]] = (0, 200, 255)
-    _cross(img, seg.entry_px[0], seg.entry_px[1], 4, (255, 210, 0))
-    _cross(img, seg.tip_px[0], seg.tip_px[1], 6, (255, 40, 40))
-    iio.imwrite(path, img)
 
 
 def register(group: click.Group) -> None:

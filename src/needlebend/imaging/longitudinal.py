@@ -339,7 +339,11 @@ def segment(
     region = _region(img, roi, method, scan_region)
     x0, y0, x1, y1 = region.bbox_px if region is not None else (0, 0, img.shape[1], img.shape[0])
     if entry is not None and not (x0 <= entry[0] <= x1 - 1 and y0 <= entry[1] <= y1 - 1):
-        raise ValueError(f"entry point ({entry[0]:g}, {entry[1]:g}) is outside the region searched ({x0}, {y0}, {x1}, {y1}) px")
+        if roi is not None:
+            raise ValueError(f"entry point ({entry[0]:g}, {entry[1]:g}) is outside the region searched ({x0}, {y0}, {x1}, {y1}) px")
+        # an entry clicked on (or just off) the detected scan region's edge: the crop grows to hold it
+        x0, y0 = min(x0, int(math.floor(entry[0]))), min(y0, int(math.floor(entry[1])))
+        x1, y1 = max(x1, int(math.floor(entry[0])) + 1), max(y1, int(math.floor(entry[1])) + 1)
     if axis is None:
         axis = _choose_axis((x0, y0, x1, y1), entry)
     crop = img[y0:y1, x0:x1]

@@ -109,6 +109,7 @@ class Curve:
     u_max: float
     score: float
     evidence: float = 0.0
+    support: np.ndarray | None = None  # every inlier of the model, before the cut to one run
 
 
 def _longest_run(u: np.ndarray, gap: float) -> np.ndarray:
@@ -172,20 +173,25 @@ def _is_needle(c: Curve, extent, margin, gap, entry_uv, tol) -> bool:
     return True
 
 
-def _run_from(u: np.ndarray, start: float, gap: float) -> np.ndarray:
+def _run_from(u: np.ndarray, start: float, gap: float, lead: float | None = None) -> np.ndarray:
     """Indices of the points reached from ``start`` along ``u`` without a gap > ``gap``.
 
     With a known entry the needle is what continues from it (points up to one
-    gap behind the entry count as at the entry); of the two directions the
-    longer chain is kept.
+    gap behind the entry count as at the entry; the first point may lie up to
+    ``lead`` from it, default ``gap``); of the two directions the longer chain
+    is kept.
     """
+    lead = gap if lead is None else max(float(lead), gap)
     best = np.empty(0, dtype=int)
     for sign in (1.0, -1.0):
         d = sign * (u - start)
         order = np.argsort(d)
         order = order[d[order] >= -gap]
         steps = np.diff(np.r_[0.0, np.maximum(d[order], 0.0)])
-        cut = np.flatnonzero(steps > gap)
+        limit = np.full(steps.size, gap)
+        if limit.size:
+            limit[0] = lead
+        cut = np.flatnonzero(steps > limit)
         chain = order[: cut[0]] if cut.size else order
         if chain.size > best.size:
             best = chain
@@ -264,6 +270,8 @@ def fit_needle(
     *,
     judge: Callable[[Curve], float] | None = None,
     residual_px: float | None = None,
+    gap_px: float | None = None,
+    lead_px: float | None = None,
 ) -> Curve:
     """Sequential RANSAC; the needle among the curves (module docstring).
 
@@ -279,7 +287,10 @@ def fit_needle(
 
     The search stops as soon as what is left cannot outscore the best needle
     so far, or ``min_score`` (a needle already found in the other polarity).
-    ``residual_px`` overrides ``settings.residual_px``. Raises ValueError when
+    ``residual_px`` overrides ``settings.residual_px`` and ``gap_px`` the
+    largest gap along ``u`` within a curve's inliers (default
+    ``max(20, 8 radius_px)``); ``lead_px`` the largest distance from a given
+    entry to the first inlier (default the gap). Raises ValueError when
     no curve qualifies.
     """
     rng = np.random.default_rng(settings.seed)
@@ -287,7 +298,8 @@ def fit_needle(
     remaining = np.arange(u.size)
     curves: list[Curve] = []
     margin = border_margin(radius_px)
-    gap = max(20.0, 8 * radius_px)  # the needle may fade over a few mm (speckle nulls, echoes)
+    gap = max(20.0, 8 * radius_px) if gap_px is None else float(gap_px)  # the needle may fade (speckle nulls, echoes)
+    lead = gap if lead_px is None else max(float(lead_px), gap)
     model_class, min_samples = QuadraticModel, 3
     if entry_uv is not None:
         model_class, min_samples = _through(entry_uv), 2
@@ -332,24 +344,24 @@ def fit_needle(
         idx = remaining[model.residuals(u[remaining], v[remaining]) < resid]
         if idx.size < settings.min_inliers:
             break
-        run = idx[_longest_run(u[idx], gap) if entry_uv is None else _run_from(u[idx], entry_uv[0], gap)]
+        run = idx[_longest_run(u[idx], gap) if entry_uv is None else _run_from(u[idx], entry_uv[0], gap, lead)]
         remaining = np.setdiff1d(remaining, idx, assume_unique=True)
         if run.size < settings.min_inliers:
             continue
         refit = QuadraticModel.from_estimate(u[run], v[run]) or model
         evidence = float(w[run].sum())
-        curve = Curve(refit, run, float(u[run].min()), float(u[run].max()), evidence, evidence)
-        if judge is not None and _is_needle(curve, extent, -1.0, gap, entry_uv, settings.entry_tolerance_px):
+        curve = Curve(refit, run, float(u[run].min()), float(u[run].max()), evidence, evidence, idx)
+        if judge is not None and _is_needle(curve, extent, -1.0, lead, entry_uv, settings.entry_tolerance_px):
             curve = dataclasses.replace(curve, score=evidence * float(judge(curve)))
         curves.append(curve)
-        if curve.score > 0 and _is_needle(curve, extent, margin if judge is None else -1.0, gap, entry_uv, settings.entry_tolerance_px):
+        if curve.score > 0 and _is_needle(curve, extent, margin if judge is None else -1.0, lead, entry_uv, settings.entry_tolerance_px):
             best_score = max(best_score, curve.score)
             if entry_uv is not None and judge is None:
                 break  # through the known entry, the first qualifying curve is the needle
     ok = [
         c
         for c in curves
-        if c.score > 0 and _is_needle(c, extent, margin if judge is None else -1.0, gap, entry_uv, settings.entry_tolerance_px)
+        if c.score > 0 and _is_needle(c, extent, margin if judge is None else -1.0, lead, entry_uv, settings.entry_tolerance_px)
     ]
     if not ok:
         if curves:

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage as ndi
 
-__all__ = ["ScanRegion", "MIN_ROI_PX", "check_roi", "find_scan_region", "region_from_roi", "check_tracking_window"]
+__all__ = ["ScanRegion", "MIN_ROI_PX", "check_roi", "find_scan_region", "region_from_roi", "check_tracking_window", "track_in_roi"]
 
 #: Smallest side of a region of interest, px.
 MIN_ROI_PX = 5
@@ -205,3 +205,35 @@ def check_tracking_window(needle_radius_m: float, pixel_spacing_m, shape) -> tup
             "check pixel_spacing_m and needle_radius_m"
         )
     return wx, wy
+
+
+def track_in_roi(frames, pixel_spacing_m, roi, *, needle_radius_m: float = 0.635e-3, start_px=None, origin_m=(0.0, 0.0), **kwargs):
+    """:func:`.transverse.track` on the frames cut to ``roi`` (before any filtering).
+
+    Positions in metres keep the full frame's origin; the pixel results
+    (``x_px``, ``y_px``, ``roi_px``) are given in full-frame pixels.
+    ``start_px`` is in full-frame pixels and must lie inside the ROI; other
+    keywords go to :func:`~.transverse.track`.
+    """
+    import dataclasses
+
+    from .transverse import track
+
+    arr = np.asarray(frames)
+    if arr.ndim == 2:
+        arr = arr[None]
+    x0, y0, x1, y1 = check_roi(roi, arr.shape[-2:])
+    check_tracking_window(needle_radius_m, pixel_spacing_m, (y1 - y0, x1 - x0))
+    sx, sy = (float(v) for v in np.broadcast_to(np.asarray(pixel_spacing_m, dtype=float), (2,)))
+    start = None
+    if start_px is not None:
+        sxp, syp = (float(v) for v in start_px)
+        if not (x0 <= sxp <= x1 - 1 and y0 <= syp <= y1 - 1):
+            raise ValueError(f"start_px ({sxp:g}, {syp:g}) is outside the roi ({x0}, {y0}, {x1}, {y1})")
+        start = (sxp - x0, syp - y0)
+    org = (float(origin_m[0]) + x0 * sx, float(origin_m[1]) + y0 * sy)
+    res = track(arr[:, y0:y1, x0:x1], pixel_spacing_m, needle_radius_m, start_px=start, origin_m=org, **kwargs)
+    shift = np.array([x0, y0, x0, y0])
+    return dataclasses.replace(
+        res, x_px=res.x_px + x0, y_px=res.y_px + y0, roi_px=res.roi_px + shift, origin_m=np.asarray(origin_m, dtype=float)
+    )

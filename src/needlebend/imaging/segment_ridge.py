@@ -11,13 +11,16 @@ region's border, container walls and the bottom line; here:
    ``border_band`` px along the region's border (the border is a step edge,
    and a bright line along it -- the bottom edge, a wall against the probe --
    is not a needle).
-3. Sequential RANSAC (:func:`.needle_fit.fit_needle`) with a *judge*: a curve
+3. Sequential RANSAC (:func:`.needle_fit.fit_needle`; a curve's inliers are
+   cut where a gap along it exceeds ``run_gap`` = max(12, 4 r) px) with a *judge*: a curve
    is rejected when most of its inliers hug the region's border (within
-   ``hug`` px) or when it spans the region wall to wall (both inlier ends
-   within ``wall_reach`` px of the region's edge along the curve and the
-   inliers covering 85 % of the curve's run inside the region: walls, skin,
-   the water surface and fascia cross the whole field of view, the needle
-   ends inside it; not applied to curves through a given entry, which may
+   ``hug`` px) or when it spans the region wall to wall (both ends of its
+   run within ``wall_reach`` px of the region's edge along the curve: walls,
+   skin, the water surface and fascia cross the whole field of view, the
+   needle ends inside it -- so a needle whose tip comes that close to the
+   far edge is refused too, unless its entry is given); the same when all the model's inliers, before the cut to
+   one run, reach both edges and cover :data:`WALL_COVERAGE` of each stretch
+   beyond the run: a wall interrupted by the needle's shadow; not applied to curves through a given entry, which may
    reach across the image). Without a given entry a curve that starts at the region's edge
    (within ``reach``) counts fully and any other 0.6 times (the needle enters
    from outside the field of view). The best judged score wins.
@@ -25,15 +28,19 @@ region's border, container walls and the bottom line; here:
    below :data:`MIN_EVIDENCE` or when its inliers cover less than
    :data:`MIN_COVERAGE` of its span. Confidence:
    ``coverage * min(1, snr / (2 MIN_EVIDENCE))``.
-5. The curve is shifted across to the needle's centre (:func:`_centre_offset`:
+5. The curve is moved across to the needle's centre at full resolution,
+   piece by piece, and refitted (:func:`_recentred`, :func:`_centre_offset`:
    one radius below the upper edge of a bright needle, whose reverberation
    tail and shadow lie below it and pull the ridge filter's centre down; the
    middle of a dark one).
 6. The tip without an inserted length: along the fitted curve the contrast
    profile (smoothed over two needle diameters; against the side above a
    bright needle, both sides of a dark one) is followed from the entry; the tip is the last point above ``max(1, 0.4 x`` its median over
-   the inliers``)`` before a gap of ``gap`` px below it (the far end of the
+   the inliers``)`` before a gap of ``run_gap`` px below it (the far end of the
    inliers when the profile never rises above it).
+
+Without a given entry, a needle whose entry and tip (steps 5-6) lie within
+``wall_reach`` of both edges of the region is a wall after all: no needle.
 
 Entry without a given one: on the side of the curve's end nearer to the
 region's edge; when that end is within ``snap`` px of it (the border band, a
@@ -60,6 +67,10 @@ MIN_POINT_EVIDENCE = 1.5
 
 #: Mean two-sided contrast of the needle's inliers, in noise levels, below which there is no needle.
 MIN_EVIDENCE = 3.0
+
+#: Fraction of the stretches beyond a curve's run (up to the region's edges) that its other inliers must
+#: cover for a wall broken by a shadow (the needle's, above it) to count as wall to wall.
+WALL_COVERAGE = 0.6
 
 #: Least fraction of the needle's span (its inliers' extent along u, in bins of one working pixel) holding inliers.
 MIN_COVERAGE = 0.7
@@ -95,6 +106,7 @@ class _Geometry:
         self.band_w = math.ceil(3.2 * self.rw) + 1  # two widest ridge scales: the border's filter footprint
         self.valid = self.dist > self.band_w
         self.gap = max(20.0, 8.0 * self.radius_px)
+        self.run_gap = max(12.0, 4.0 * self.radius_px)
         self.hug = (self.band_w * f) + 2.0 * self.radius_px + 6.0
         self.reach = self.hug + 0.5 * self.gap
         self.wall_reach = self.band_w * f + 0.5 * self.gap
@@ -131,7 +143,7 @@ class _Geometry:
         return float(uu[lo]), float(uu[hi])
 
 
-def _judge(geo: _Geometry, border_dist: np.ndarray, entry_uv):
+def _judge(geo: _Geometry, border_dist: np.ndarray, u_all: np.ndarray, entry_uv):
     """The factor of a curve (module docstring, step 3)."""
 
     def judge(curve: Curve) -> float:
@@ -139,9 +151,16 @@ def _judge(geo: _Geometry, border_dist: np.ndarray, entry_uv):
         if np.mean(d < geo.hug) > 0.5:
             return 0.0  # hugs the border
         lo, hi = geo.inside_run(curve.model, 0.5 * (curve.u_min + curve.u_max))
-        ends = curve.u_min - lo <= geo.wall_reach and hi - curve.u_max <= geo.wall_reach
-        if entry_uv is None and ends and curve.u_max - curve.u_min >= 0.85 * (hi - lo):
-            return 0.0  # wall to wall (a curve through a given entry is not a wall)
+        if entry_uv is None:  # a curve through a given entry is not a wall
+            if curve.u_min - lo <= geo.wall_reach and hi - curve.u_max <= geo.wall_reach:
+                return 0.0  # wall to wall
+            us = u_all[curve.support]
+            if us.min() - lo <= geo.wall_reach and hi - us.max() <= geo.wall_reach:
+                # the line goes on beyond its run (a wall broken by a shadow), not speckle by chance beyond a tip
+                beyond = [(a, b) for a, b in ((lo, curve.u_min - geo.run_gap), (curve.u_max + geo.run_gap, hi)) if b - a > 2 * geo.f]
+                covered = [_coverage(us[(us >= a) & (us <= b)], a, b, geo.f) for a, b in beyond]
+                if covered and min(covered) >= WALL_COVERAGE:
+                    return 0.0  # wall to wall, broken by a shadow (the needle's, above it)
         if entry_uv is None and not (curve.u_min - lo <= geo.reach or hi - curve.u_max <= geo.reach):
             return 0.6
         return 1.0
@@ -194,7 +213,7 @@ def _profile_tip(geo, smoothed, curve, u_entry, direction, sign, noise) -> float
     inside = (ri >= 0) & (ri < geo.mask.shape[0]) & (ci >= 0) & (ci < geo.mask.shape[1])
     inside[inside] = geo.dist[ri[inside], ci[inside]] > 1
     above = (prof >= thr) & inside
-    gap_n = max(2, int(math.ceil(geo.gap / geo.f)))
+    gap_n = max(2, int(math.ceil(geo.run_gap / geo.f)))
     start = int(np.flatnonzero(on)[0])
     last, below = None, 0
     for i in range(start, ug.size):
@@ -215,8 +234,10 @@ def _centre_offset(crop, model: QuadraticModel, u_lo: float, u_hi: float, axis: 
     needle is centred one radius below its upper edge, the steepest rise of
     ``P`` within [-2r, r]: the upper wall's echo is its sharpest feature,
     while reverberations and the shadow lie below it and pull the ridge
-    filter's centre down. A dark (camera) needle is symmetric: the box of its
-    diameter with the largest two-sided contrast. The shift stays within +-r.
+    filter's centre down. A dark (camera) needle is symmetric: the centroid,
+    within 1.5 r, of ``P`` below the straight background line fitted to its
+    flanks (2 r to 3 r on both sides; an uneven light is a slope). The shift
+    stays within +-r.
     """
     r = max(radius_px, 1.0)
     uu = np.arange(u_lo, u_hi + 1e-9, 2.0)
@@ -234,19 +255,17 @@ def _centre_offset(crop, model: QuadraticModel, u_lo: float, u_hi: float, axis: 
     if sign > 0:
         grad = np.gradient(ndi.gaussian_filter1d(prof, max(1.0, 0.25 * r / step)), step)
         score = np.where((t >= -2.0 * r) & (t <= r), grad, -np.inf)
-        shift_of = lambda tt: tt + r  # noqa: E731 - the centre is one radius below the upper edge
     else:
-        cs = np.r_[0.0, np.cumsum(prof)]
-        k = max(1, int(round(r / step)))
-        i = np.arange(t.size)
-        lo, hi = np.clip(i - k, 0, t.size), np.clip(i + k, 0, t.size)
-        lo2, hi2 = np.clip(i - 2 * k, 0, t.size), np.clip(i + 2 * k, 0, t.size)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            inside = (cs[hi] - cs[lo]) / (hi - lo)
-            above = (cs[lo] - cs[lo2]) / (lo - lo2)
-            below = (cs[hi2] - cs[hi]) / (hi2 - hi)
-        score = np.where((np.abs(t) <= r) & (lo2 < lo) & (hi < hi2), np.minimum(inside - above, inside - below), -np.inf)
-        shift_of = lambda tt: tt  # noqa: E731
+        # a dark needle: the centroid of the profile below the background line through its flanks
+        flank = (np.abs(t) >= 2.0 * r) & (np.abs(t) <= 3.0 * r)
+        slope_b, icpt = np.polyfit(t[flank], prof[flank], 1)
+        depth = prof - (icpt + slope_b * t)  # prof is sign * image: the needle is a positive bump
+        core = np.abs(t) <= 1.5 * r
+        wgt = np.clip(depth[core], 0.0, None)
+        if wgt.sum() <= 0:
+            return 0.0
+        o = float(np.clip(np.sum(wgt * t[core]) / wgt.sum(), -r, r))
+        return o * float(np.median(norm))
     j = int(np.argmax(score))
     if not np.isfinite(score[j]):
         return 0.0
@@ -256,8 +275,39 @@ def _centre_offset(crop, model: QuadraticModel, u_lo: float, u_hi: float, axis: 
         den = a - 2 * b + c
         if den < 0:
             o += step * 0.5 * (a - c) / den
-    o = float(np.clip(shift_of(o), -r, r))
+    o = float(np.clip(o + r, -r, r))  # the centre is one radius below the upper edge
     return o * float(np.median(norm))
+
+
+def _recentred(crop, curve: Curve, axis: str, radius_px: float, sign: float, entry_uv=None) -> QuadraticModel:
+    """The curve refitted through the needle's centre found piece by piece (:func:`_centre_offset`).
+
+    The span of the inliers is cut into pieces of ``max(6 r, 20)`` px; each
+    piece's centre is shifted across by its own offset, and the quadratic is
+    refitted to the shifted piece centres (pieces whose offset is more than
+    ``r`` from the median are dropped), with a given entry weighing as much as
+    all the pieces together. Fewer than four pieces (two with a given entry):
+    one shift for all.
+    """
+    model = curve.model
+    piece = max(6.0 * radius_px, 20.0)
+    n = int((curve.u_max - curve.u_min) // piece)
+    if n < (2 if entry_uv is not None else 4):
+        c0, c1, c2 = model.coef
+        return QuadraticModel((c0 + _centre_offset(crop, model, curve.u_min, curve.u_max, axis, radius_px, sign), c1, c2))
+    edges = np.linspace(curve.u_min, curve.u_max, n + 1)
+    mids = 0.5 * (edges[1:] + edges[:-1])
+    offs = np.array([_centre_offset(crop, model, a, b, axis, radius_px, sign) for a, b in zip(edges[:-1], edges[1:])])
+    keep = np.abs(offs - np.median(offs)) <= radius_px
+    if keep.sum() < (2 if entry_uv is not None else 3):
+        c0, c1, c2 = model.coef
+        return QuadraticModel((c0 + float(np.median(offs)), c1, c2))
+    uu, vv, ww = mids[keep], model(mids[keep]) + offs[keep], np.ones(int(keep.sum()))
+    if entry_uv is not None:  # the given entry is on the needle: it weighs as much as all the pieces
+        uu, vv, ww = np.r_[uu, entry_uv[0]], np.r_[vv, entry_uv[1]], np.r_[ww, float(keep.sum())]
+    coef = np.polynomial.polynomial.polyfit(uu, vv, 2, w=np.sqrt(ww))
+    return QuadraticModel(coef) if np.all(np.isfinite(coef)) else model
+
 
 def _entry_side(geo: _Geometry, curve: Curve, entry_uv):
     """(u_entry, direction): the given entry, else the region's edge next to the nearer end (None when too far)."""
@@ -299,7 +349,7 @@ def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, setting
         floor = best[0].score if best is not None else 0.0
         try:
             curve = fit_needle(u, v, pts.evidence, geo.extent, settings, entry_uv, geo.radius_px, min_score=floor,
-                               judge=_judge(geo, border, entry_uv), residual_px=resid)
+                               judge=_judge(geo, border, u, entry_uv), residual_px=resid, gap_px=geo.run_gap, lead_px=geo.snap)
         except ValueError:
             reasons.append(f"every {pol} line found hugs the scan region's border, spans it wall to wall"
                            + (" or misses the entry point" if entry_uv is not None else ""))
@@ -321,9 +371,7 @@ def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, setting
         raise NoNeedle(f"no needle found: the best line is broken (line pixels along {100 * coverage:.0f} % of it, "
                        f"needs {100 * MIN_COVERAGE:g} %)")
     sign = 1.0 if pol == "bright" else -1.0
-    shift = _centre_offset(np.asarray(img, dtype=np.float32), curve.model, curve.u_min, curve.u_max, axis, geo.radius_px, sign)
-    c0, c1, c2 = curve.model.coef
-    curve = dataclasses.replace(curve, model=QuadraticModel((c0 + shift, c1, c2)))
+    curve = dataclasses.replace(curve, model=_recentred(np.asarray(img, dtype=np.float32), curve, axis, geo.radius_px, sign, entry_uv))
     if u_entry is None:  # the needle starts inside the region: where its profile begins, walking back from the far end
         far = curve.u_max if direction > 0 else curve.u_min
         u_entry = _profile_tip(geo, smoothed, curve, far, -direction, sign, noise)
@@ -332,5 +380,9 @@ def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, setting
     u_tip = _profile_tip(geo, smoothed, curve, u_entry, direction, sign, noise)
     if u_tip is None:  # the profile never rose above its threshold: the far end of the inliers
         u_tip = curve.u_max if direction > 0 else curve.u_min
+    if entry_uv is None:
+        lo, hi = geo.inside_run(curve.model, 0.5 * (curve.u_min + curve.u_max))
+        if min(u_entry, u_tip) - lo <= geo.wall_reach and hi - max(u_entry, u_tip) <= geo.wall_reach:
+            raise NoNeedle("no needle found: the best line, followed to its ends, spans the scan region wall to wall")
     confidence = float(np.clip(coverage, 0.0, 1.0) * min(1.0, snr / (2.0 * MIN_EVIDENCE)))
     return RidgeCurve(curve, pol, float(snr), float(coverage), confidence, float(u_entry), float(direction), u_tip)
