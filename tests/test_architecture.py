@@ -77,8 +77,22 @@ def test_cli_version_imports_neither_numpy_nor_a_command():
     mods = _modules_after(
         "import sys\nfrom needlebend.cli import main\ntry:\n    main(['--version'])\nexcept SystemExit:\n    pass"
     )
-    assert "numpy" not in mods and not any(m.startswith("needlebend.cli.") and m not in
-                                           ("needlebend.cli.app",) for m in mods), sorted(m for m in mods if "needlebend" in m)
+    assert "numpy" not in mods and "click" not in mods, sorted(m for m in mods if "needlebend" in m or "click" in m)
+    assert not any(m.startswith("needlebend.cli.") for m in mods)
+
+
+def test_version_fast_path_says_what_click_says(capsys):
+    """The answer given before click is imported is the one click's --version option gives."""
+    from click.testing import CliRunner
+
+    from needlebend.cli import cli, main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    fast = capsys.readouterr().out
+    res = CliRunner().invoke(cli, ["--version"])
+    assert res.exit_code == 0 and res.output == fast and fast.startswith("needlebend, version ")
 
 
 def test_predict_loads_only_what_it_uses():

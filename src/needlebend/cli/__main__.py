@@ -1,5 +1,5 @@
 """``python -m needlebend.cli``."""
 
-from .app import main
+from . import main
 
 main()

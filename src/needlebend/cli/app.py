@@ -24,7 +24,7 @@ from pathlib import Path
 
 import click
 
-from .. import __version__
+from . import version_text
 
 #: section module (under needlebend.cli) -> the commands its register() adds
 SECTIONS: dict[str, tuple[str, ...]] = {
@@ -101,7 +101,7 @@ class LazyGroup(click.Group):
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]}, no_args_is_help=True)
-@click.version_option(__version__, prog_name="needlebend")
+@click.version_option(message=version_text())
 def cli():
     """Flexible-needle tip deflection: model, identification from one image, prediction.
 
