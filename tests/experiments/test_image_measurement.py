@@ -200,7 +200,7 @@ def test_simulate_images_command(app, tmp_path):
     assert set(ds.metadata["images"]) == {"us_image"} and ds.metadata["images"]["us_image"]["frame_step_mm"] == 2.0
     assert (out / "images" / "01" / "us_image.mha").is_file()
     res = CliRunner().invoke(app, ["check", str(out)])
-    assert res.exit_code == 0 and "valid (1 insertions" in res.output
+    assert res.exit_code == 0 and "valid (1 insertion," in res.output
 
 
 def test_demo_chain_table_figure_and_json(app, tmp_path):

@@ -34,6 +34,7 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "experiments": ("simulate", "check", "evaluate", "demo-chain"),
     "live": ("serve", "replay"),
     "plan": ("plan",),
+    "sample": ("sample",),
 }
 
 

@@ -27,7 +27,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..experiments import dataset as ds_mod
-from .common import n_links_type, output_file, output_folder
+from .common import n_links_type, output_file, output_folder, plural
 from ..experiments.presets import PRESETS
 
 __all__ = ["register", "simulate_cmd", "check_cmd", "evaluate_cmd", "demo_chain_cmd"]
@@ -90,7 +90,7 @@ def simulate_cmd(preset, insertions, out, seed, probe_plane_mm, images, us_step_
         except (ValueError, FileExistsError) as exc:
             raise click.UsageError(str(exc).splitlines()[0]) from None
     how = "deflections measured from images" if images else "deflections from the noise model"
-    click.echo(f"dataset written to {path} ({insertions} insertions, preset {preset}, seed {seed}; {how})")
+    click.echo(f"dataset written to {path} ({plural(insertions, 'insertion')}, preset {preset}, seed {seed}; {how})")
 
 
 @click.command("check")
@@ -104,7 +104,8 @@ def check_cmd(dataset):
         raise click.UsageError(f"{dataset}: {len(problems)} problem{'s' if len(problems) > 1 else ''} (first: {problems[0]})")
     d = ds_mod.load(dataset)
     n_frames = sum(ins.depth.size for ins in d.insertions)
-    click.echo(f"{dataset}: valid ({len(d.insertions)} insertions, {n_frames} frames, tissue {d.metadata['tissue']['name']!r})")
+    click.echo(f"{dataset}: valid ({plural(len(d.insertions), 'insertion')}, {plural(n_frames, 'frame')}, "
+               f"tissue {d.metadata['tissue']['name']!r})")
 
 
 @click.command("evaluate")

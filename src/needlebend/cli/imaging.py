@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING
 import click
 import numpy as np
 
-from .common import output_file
+from .common import output_file, plural
 from .observations import segment_csv_options, segment_output, track_us_csv_options, tracked_output
 
 if TYPE_CHECKING:
@@ -237,7 +237,7 @@ def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, roi_text, a
         click.echo(json.dumps(out))
         return
     lines = [
-        f"[bold]{seq.n_frames} frames[/bold] from {seq.source}; pixel {spacing_m[0] * 1e3:g} x {spacing_m[1] * 1e3:g} mm ({source});"
+        f"[bold]{plural(seq.n_frames, 'frame')}[/bold] from {seq.source}; pixel {spacing_m[0] * 1e3:g} x {spacing_m[1] * 1e3:g} mm ({source});"
         f" needle found in {int(result.found.sum())} of {seq.n_frames}",
         f"unbent axis at x = {result.axis_m[0] * 1e3:.3f} mm, y = {result.axis_m[1] * 1e3:.3f} mm"
         if np.all(np.isfinite(result.axis_m))
