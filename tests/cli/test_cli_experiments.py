@@ -167,3 +167,24 @@ def test_check_and_evaluate_refuse_deeply_nested_metadata(app, tmp_path):
     for args in (["check", str(d)], ["evaluate", str(d), "--out", str(tmp_path / "r")]):
         res = _fails(app, args, "metadata.json: is nested too deeply")
         assert "Traceback" not in res.output and res.exception is None or isinstance(res.exception, SystemExit)
+
+
+def test_check_and_evaluate_a_90_mm_shape_dataset(app, tmp_path):
+    """Issue 13: shapes of a 90 mm needle, one insertion, no force columns: check counts the shapes, evaluate
+    reads its depths from the data and says which protocols did not run; settings.json floats are rounded."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    from test_evaluation import _shape_lab
+
+    root = _shape_lab(tmp_path / "lab")
+    res = CliRunner().invoke(app, ["check", str(root)])
+    assert res.exit_code == 0 and "valid (1 insertion, 4 frames, 4 shapes" in res.output, res.output
+    res = CliRunner().invoke(app, ["evaluate", str(root), "--out", str(tmp_path / "rep")])
+    assert res.exit_code == 0, res.output
+    assert "D = 75 mm" in res.output and "not run: transfer, comparison, virtual_sensor" in res.output
+    settings = json.loads((tmp_path / "rep" / "settings.json").read_text())
+    assert settings["evaluation_settings"]["sweep_depths"] == [0.075, 0.08, 0.085, 0.09]
+    assert "one insertion" in settings["not_run"]["transfer"]
+    assert "--sampled-depth-mm" not in settings["command"]

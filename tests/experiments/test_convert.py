@@ -35,7 +35,7 @@ def test_documented_example_converts_validates_and_evaluates(example, tmp_path):
     assert ins.tip_deflection == pytest.approx([s.tip_lateral for s in ins.shapes])
     assert 0.5e-3 < ins.tip_deflection[-1] < 5e-3
     ev = evaluate(ds)
-    assert ev.settings.sampled_depth == pytest.approx(0.075) and len(ev.shapes) == 3
+    assert ev.settings.sampled_depth == pytest.approx(0.075) and len(ev.shapes) == 4 and all(r.n == 12 for r in ev.shapes)
     assert "no force_y_n and moment_x_nm" in ev.skipped_reason("virtual_sensor")
     # the script's command line, as the docs show it
     mod["main"]([str(points), str(tmp_path / "lab2")])

@@ -377,6 +377,7 @@ def test_a_90_mm_needle_with_shapes_only_evaluates_and_says_what_did_not_run(tmp
     assert rows["lumped"].n == 4 and rows["lumped"].rms.mean < 2e-5 and rows["lumped"].tip.mean < 2e-5
     assert rows["arc"].n == 4 and rows["arc"].rms.mean > rows["lumped"].rms.mean
     assert rows["power law"].n == 0  # one insertion: no exponent from the others
+    assert rows["lumped, shape"].n == 4 and rows["lumped, shape"].max.mean < 1e-7  # a whole shape pins (k0, k1)
     assert ev.shape_out_of_plane_rms < 1e-9
     out = write_report(ev, tmp_path / "rep")
     md = (out / "report.md").read_text()

@@ -104,7 +104,9 @@ def check_cmd(dataset):
         raise click.UsageError(f"{dataset}: {len(problems)} problem{'s' if len(problems) > 1 else ''} (first: {problems[0]})")
     d = ds_mod.load(dataset)
     n_frames = sum(ins.depth.size for ins in d.insertions)
-    click.echo(f"{dataset}: valid ({plural(len(d.insertions), 'insertion')}, {plural(n_frames, 'frame')}, "
+    n_shapes = sum(len(ins.shapes) for ins in d.insertions)
+    shapes = f", {plural(n_shapes, 'shape')}" if n_shapes else ""
+    click.echo(f"{dataset}: valid ({plural(len(d.insertions), 'insertion')}, {plural(n_frames, 'frame')}{shapes}, "
                f"tissue {d.metadata['tissue']['name']!r})")
 
 

@@ -76,7 +76,9 @@ fractions of their 140 mm final depth, applied to the dataset's own.
     Where insertions have measured shapes (:mod:`needlebend.experiments.shape_files`):
     per shape, the RMS and largest lateral distance between the predicted and
     measured shaft at the measured points and the tip error, for the same
-    three estimators from the one image at D.
+    three estimators from the one image at D, and for the lumped model fitted
+    by least squares to every point of the measured shape nearest D
+    (:func:`needlebend.model.fit.fit_observations`, Q known).
 ``measurement``
     Where the dataset has the truth: each measured deflection column
     (``tip_deflection_mm``, ``us_tip_deflection_mm``, ``camera_tip_deflection_mm``
@@ -102,16 +104,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model.fit import fit_observations
 from ..model.identification import Identification, identify, identify_fixed_plane
 from ..model.lumped import LumpedModel
+from ..model.observations import Observation, ObservationSet
 from ..sensing.recordings import savgol
 from ..sensing.tip_load import identify_tip_load
 from ..sensing.virtual_sensor import estimate_tip_deflection
 from .dataset import Dataset
 from .baselines import Baseline, arc, power_exponent, power_law, shape_errors
 from .evaluation_settings import MAX_SWEEP_DEPTHS, EvaluationSettings, measured_depths, settings_for
-from .evaluation_results import (BASELINE_METHODS, COMPARISON_COLUMNS, COMPARISON_METHODS, ComparisonRow, Evaluation,
-                                 Failure, Fig11, Fig11Insertion, Fig12, Fig12Row, ShapeRow, Skipped, Table2,
+from .evaluation_results import (BASELINE_METHODS, COMPARISON_COLUMNS, COMPARISON_METHODS, SHAPE_METHODS, ComparisonRow,
+                                 Evaluation, Failure, Fig11, Fig11Insertion, Fig12, Fig12Row, ShapeRow, Skipped, Table2,
                                  ThresholdDepth, Transfer, TransferRow, VirtualSensorRow)
 from .measurement import measurement_errors
 from .metrics import PathErrors, errors_of_path, min_depth_below, summarize, table_one
@@ -476,29 +480,48 @@ def baselines(cx: _Context) -> tuple[tuple, list]:
     return _rows(BASELINE_METHODS, errs), failures
 
 
-def shapes(cx: _Context) -> tuple[tuple, float]:
-    """Every measured shape against the lumped model's (Fig. 11's fit at D) and the baselines' shapes.
+def _shape_fit(cx: _Context, ins) -> Identification | None:
+    """(k0, k1) by least squares on every point of the insertion's measured shape nearest D (Q known), or None."""
+    D = cx.settings.sampled_depth
+    sh = min(ins.shapes, key=lambda s: abs(s.depth - D))
+    try:
+        obs = ObservationSet((Observation.shape(sh.depth, sh.axial, sh.lateral),), source=f"insertion {ins.id}")
+        return fit_observations(cx.model, obs, tip_load=cx.q)
+    except ValueError:
+        return None
 
-    Returns the :class:`ShapeRow` per method of :data:`BASELINE_METHODS` and the RMS distance of the
-    measured points from their bending plane (m).
+
+def _lumped_shape(res: Identification, sh, length: float) -> np.ndarray:
+    pred = res.shape(min(sh.depth, length))
+    x = pred.axial - (length - sh.depth)  # the model's axial is from the clamp; the surface is at L - d
+    return np.interp(sh.axial, x, pred.lateral)
+
+
+def shapes(cx: _Context) -> tuple[tuple, float]:
+    """Every measured shape against the shapes of :data:`SHAPE_METHODS` (the lumped model from the image at D
+    as in Fig. 11, the baselines, and the lumped model fitted to the measured shape nearest D).
+
+    Returns the :class:`ShapeRow` per method and the RMS distance of the measured points from their bending plane (m).
     """
     D, length = cx.settings.sampled_depth, cx.ds.needle.length
-    errs = {k: [] for k in BASELINE_METHODS}
+    errs = {k: [] for k in SHAPE_METHODS}
     out_of_plane = []
     for t, (ins, (res, _why)) in enumerate(zip(cx.ds.insertions, cx.one_image(D))):
+        if not ins.shapes:
+            continue
         made = {kind: cx.baseline(t, kind, D)[0] for kind in ("arc", "power law")}
+        fitted = _shape_fit(cx, ins)
         for sh in ins.shapes:
             out_of_plane.append(sh.out_of_plane)
-            if res is not None:
-                pred = res.shape(min(sh.depth, length))
-                x = pred.axial - (length - sh.depth)  # the model's axial is from the clamp; the surface is at L - d
-                errs["lumped"].append(shape_errors(np.interp(sh.axial, x, pred.lateral), sh.axial, sh.lateral))
+            for key, r in (("lumped", res), ("lumped, shape", fitted)):
+                if r is not None:
+                    errs[key].append(shape_errors(_lumped_shape(r, sh, length), sh.axial, sh.lateral))
             for kind, b in made.items():
                 if b is not None:
                     errs[kind].append(shape_errors(b.lateral(sh.axial), sh.axial, sh.lateral))
     rows = tuple(ShapeRow(key, label, len(errs[key]), summarize([e.rms for e in errs[key]]),
                           summarize([e.max for e in errs[key]]), summarize([e.tip for e in errs[key]]))
-                 for key, label in BASELINE_METHODS.items())
+                 for key, label in SHAPE_METHODS.items())
     w = np.concatenate(out_of_plane) if out_of_plane else np.empty(0)
     return rows, float(np.sqrt(np.mean(w * w))) if w.size else math.nan
 

@@ -22,6 +22,7 @@ if TYPE_CHECKING:  # the settings live with the protocols
 __all__ = [
     "BASELINE_METHODS",
     "COMPARISON_COLUMNS",
+    "SHAPE_METHODS",
     "COMPARISON_METHODS",
     "ComparisonRow",
     "Evaluation",
@@ -215,6 +216,11 @@ BASELINE_METHODS = {
     "arc": "circular arc through the entry and the tip at D",
     "power law": "power law from the tip at D, exponent from the other insertions",
 }
+
+#: The estimators of the shapes table: those of :data:`BASELINE_METHODS` and the lumped model fitted to a whole shape.
+SHAPE_METHODS = dict(BASELINE_METHODS, **{
+    "lumped, shape": "lumped model, least squares (k0, k1) on every point of the measured shape nearest D",
+})
 
 #: Error columns of the comparison (:class:`PathErrors` fields).
 COMPARISON_COLUMNS = ("past_mean", "future_mean", "end", "max")

@@ -184,6 +184,17 @@ def _settings(ev: Evaluation, command: str, dataset_path: str) -> dict:
             "failures": fails, "not_run": {k.protocol: k.reason for k in ev.skipped}, "needlebend_version": __version__}
 
 
+def _rounded(obj):
+    """Floats to 12 significant digits (0.30000000000000004 -> 0.3) for the JSON the report writes; NaN -> null."""
+    if isinstance(obj, float):
+        return float(f"{obj:.12g}") if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _rounded(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_rounded(v) for v in obj]
+    return obj
+
+
 def _stat_mm(s) -> list:
     return [_mm(s.mean), _mm(s.std)]
 
@@ -325,8 +336,8 @@ def _md_shapes(ev: Evaluation) -> list:
     plane = (f" The measured points lie {ev.shape_out_of_plane_rms * 1e3:.3f} mm RMS from their bending plane."
              if math.isfinite(ev.shape_out_of_plane_rms) and ev.shape_out_of_plane_rms > 0 else "")
     return md + [f"Per measured shape: RMS and largest lateral distance at the measured points, and the error at the "
-                 f"deepest point; each estimator from the one image at D = {ev.settings.sampled_depth * 1e3:g} mm "
-                 f"(mean ± σ over the shapes).{plane}", "",
+                 f"deepest point; each estimator from the one image at D = {ev.settings.sampled_depth * 1e3:g} mm, "
+                 f"or fitted to every point of the measured shape nearest D (mean ± σ over the shapes).{plane}", "",
                  md_table(["method", "shapes", "RMS (mm)", "max (mm)", "tip (mm)"],
                           [[r.label, r.n, *(f"{_fmt(_mm(s.mean))} ± {_fmt(_mm(s.std))}" if r.n else "–"
                                             for s in (r.rms, r.max, r.tip))] for r in ev.shapes]), ""]
@@ -381,7 +392,7 @@ def write_report(ev: Evaluation, out, *, force: bool = False, command: str = "",
     """
     out = check_output_folder("out", out, force=force)
     settings = _settings(ev, command, dataset_path)
-    settings_text = json.dumps(settings, indent=2, default=float)
+    settings_text = json.dumps(_rounded(settings), indent=2, default=float)
     (out / "settings.json").write_text(settings_text + "\n", encoding="utf-8")
     _fig11(ev, out)
     _fig12(ev, out)
