@@ -223,3 +223,19 @@ def test_a_static_needle_sized_blob_is_not_taken_for_the_needle(truth):
     late = [r for r, d in zip(results, depth) if d >= 0.045]
     assert all(r.held and "has not moved" in r.status["reason"] and r.status["start"] == "unconfirmed" for r in late)
     assert core.identification is None and core.observations == []  # nothing learnt from the blob
+
+
+def test_confidence_drops_when_the_tracked_point_stops_while_the_depth_advances(truth):
+    """The needle is followed to 60 mm (fit known); then the image shows it still while the depth goes on."""
+    core = GuidanceCore(config(axis_px=AXIS_PX))
+    frames = Frames(seed=14)
+    for j in range(0, 61):
+        r = core.step(frames(truth.tip_lateral[j]), image_matrix(truth.depth[j]), truth.depth[j], j)
+        assert r.found and r.confidence > 0.3
+    assert core.identification is not None
+    stuck = [core.step(frames(truth.tip_lateral[60]), image_matrix(truth.depth[j]), truth.depth[j], j)
+             for j in range(61, 121)]
+    conf = np.array([r.confidence for r in stuck])
+    assert np.median(conf[:10]) > 0.5  # a few mm of standing still is not yet suspicious
+    assert np.all(conf[-15:] < 0.35) and all(r.held and "static echo" in r.reason for r in stuck[-15:])
+    # a needle that keeps moving as predicted keeps its confidence (the main scenario): checked there

@@ -132,6 +132,9 @@ class GuidanceCore:
         self._first_k: list[float] = []  # first found positions along the bend axis, px
         self._recent_k: deque = deque(maxlen=_MOTION_FRAMES)
         self._waiting_obs: list[tuple[float, float]] = []  # observations held until the start is confirmed
+        self._history: deque = deque(maxlen=2000)  # (depth, position along the bend axis px) of found frames
+        self._fits: deque = deque(maxlen=200)  # (depth, fit) of the refits
+        self._still_fit = None  # while the tracked point looks still: the fit from before, and no learning
 
     @property
     def observations(self) -> list[tuple[float, float]]:
@@ -195,6 +198,8 @@ class GuidanceCore:
                 pos, reason = None, f"tracker: {exc}"
             if pos is not None and conf >= cfg.min_confidence and self.start == "unconfirmed":
                 conf, reason = self._check_motion(pos, depth, conf, (sx, sy))
+            elif pos is not None and conf >= cfg.min_confidence and cfg.probe == "follow":
+                conf, reason = self._check_still(pos, depth, conf, (sx, sy))
             if pos is not None and conf >= cfg.min_confidence:
                 found = True
                 if self._axis_px is None:
@@ -227,7 +232,7 @@ class GuidanceCore:
         While an automatic start is not yet confirmed by motion the
         observations wait; they are used once it is.
         """
-        if not result.found:
+        if not result.found or self._still_fit is not None:  # nothing learnt from a point that looks still
             return
         if self.start == "unconfirmed":
             self._waiting_obs.append((result.depth, result.tracked_deflection))
@@ -355,6 +360,46 @@ class GuidanceCore:
                   "the needle? Give its unbent position (axis_px, --axis-px)")
         return conf, reason
 
+    def _check_still(self, pos, depth: float, conf: float, spacing) -> tuple[float, str]:
+        """Follow mode, once the start is known: a tracked point that stays still while the fit says the tip
+        moves is not the needle (the tracker slid onto a static echo).
+
+        Over the last ``static_depth`` of insertion the fit in force at its
+        start (not the latest one, which has learnt from the still frames)
+        predicts the tip to move ``p``; the tracked point moved ``o`` (medians of the first and last
+        :data:`_MOTION_FRAMES` positions of that stretch). When ``p`` is at
+        least 4 ``start_motion`` and ``o < p / 4``, the confidence is scaled by
+        ``4 o / p`` (0 for a point that does not move at all). Returns the
+        confidence and the reason ("" when none).
+        """
+        cfg = self.config
+        k = 0 if cfg.bend_axis == "x" else 1
+        self._history.append((depth, float(pos[k])))
+        fit = self._still_fit or next((f for d, f in reversed(self._fits) if d <= depth - cfg.static_depth), None)
+        if fit is None:
+            return conf, ""
+        window = []
+        for d, x in reversed(self._history):
+            window.append(x)
+            if d <= depth - cfg.static_depth:
+                break
+        else:
+            return conf, ""  # the history does not reach back that far yet
+        predicted = abs(float(fit.tip_path(depth)) - float(fit.tip_path(max(depth - cfg.static_depth, 0.0))))
+        if predicted < 4 * cfg.start_motion:
+            self._still_fit = None
+            return conf, ""
+        n = min(_MOTION_FRAMES, max(1, len(window) // 2))
+        observed = abs(np.median(window[:n]) - np.median(window[-n:])) * spacing[k]
+        if observed >= 0.25 * predicted:
+            self._still_fit = None
+            return conf, ""
+        self._still_fit = fit
+        conf *= observed / (0.25 * predicted)
+        reason = (f"the tracked point moved {observed * 1e3:.2f} mm over the last {cfg.static_depth * 1e3:.0f} mm of "
+                  f"insertion while the fit expects {predicted * 1e3:.2f} mm: a static echo, not the needle?")
+        return conf, reason
+
     def _observe(self, depth: float, defl: float, refit: bool = True) -> None:
         """Add an observation and refit when due (and ``refit``)."""
         cfg, est = self.config, self._est
@@ -371,6 +416,7 @@ class GuidanceCore:
         try:
             est.fit = identify(cfg.model, q, obs, k1=cfg.k1 if cfg.k1 is not None or len(obs) > 1 else None)
             est.fit_depth = depth
+            self._fits.append((depth, est.fit))
             self.stats["refits"] += 1
             self._update_interval()
         except ValueError as exc:
