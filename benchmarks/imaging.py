@@ -17,8 +17,23 @@ speed, each with a naive baseline in the same run:
   level is the camera noise SD or the ultrasound contrast. A *failure* is an
   error or a tip more than 2 mm off.
 
-Run: ``.venv/bin/python benchmarks/imaging.py [--quick]``. Medians over
-repeats; the figures depend on the machine (printed first).
+* realistic longitudinal B-mode -- :func:`~needlebend.imaging.longitudinal.segment`
+  (ridge evidence in the detected scan region, the default) against the
+  papers' pipeline (``method="paper"``) on frames of
+  :mod:`needlebend.imaging.synthetic_bmode` (640 x 480 at 0.12 mm, margin and
+  burnt-in text, reverberation, shadow, TGC, depth blur, the needle entering
+  at the scan region's edge, fading tip), in five scenes: 20 and 10 dB
+  needle contrast, a sector (convex probe) with a wall brighter and longer
+  than the needle, and 10 dB with a wall, blobs, water and JPEG. Issue 11's
+  targets: the fitted curve within 3 px of the true centre line (median
+  distance) in >= 95 % of frames and the tip within 15 px in >= 90 %. Also:
+  how often each says "no needle" on the same scenes without one (ridge:
+  NoNeedle; paper: any error), and the speed with ``polarity="auto"``
+  (target <= 20 ms per 640 x 480 frame), with the paper pipeline timed in
+  the same run as the baseline.
+
+Run: ``.venv/bin/python benchmarks/imaging.py [--quick] [--section realistic]``.
+Medians over repeats; the figures depend on the machine (printed first).
 """
 
 from __future__ import annotations
@@ -42,6 +57,7 @@ from needlebend.imaging.synthetic import (
     longitudinal_image,
     transverse_sequence,
 )
+from needlebend.imaging.synthetic_bmode import Interface, bmode_frame, random_bmode_scene
 from needlebend.imaging.transverse import Tracker, track, track_centroid
 
 from _bench import machine, median_time  # noqa: E402 (benchmarks/ is on sys.path)
@@ -212,14 +228,91 @@ def longitudinal_speed(repeat: int):
     return out
 
 
+# ---------------------------------------------------------------- realistic B-mode
+WALL = (Interface(0.03, contrast_db=26.0),)
+REALISTIC_SCENES = (
+    ("20 dB", dict(contrast_db=20.0)),
+    ("10 dB", dict(contrast_db=10.0)),
+    ("20 dB sector + wall", dict(probe="convex", interfaces=WALL)),
+    ("10 dB sector + wall", dict(probe="convex", interfaces=WALL, contrast_db=10.0)),
+    ("10 dB wall+blobs+water+JPEG", dict(contrast_db=10.0, interfaces=WALL, blobs=4, water_depth_m=0.003, jpeg_quality=85)),
+)
+
+
+def _curve_tip_errors(seg, truth):
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(truth.centreline_px).query(seg.curve_px)
+    return float(np.median(d)), float(np.hypot(*(seg.tip_px - truth.tip_px)))
+
+
+def realistic_accuracy(n: int, seed0: int = 1000):
+    """Rows (scene, ridge curve<=3, tip<=15, ridge+entry curve, tip, paper curve, tip, ridge no-needle, paper no-needle)."""
+    rows = []
+    for label, kw in REALISTIC_SCENES:
+        hits = {k: [] for k in ("ridge", "entry", "paper")}
+        said = {"ridge": 0, "paper": 0}
+        for k in range(n):
+            s = seed0 + k
+            scene = random_bmode_scene(s, **kw)
+            img, truth = bmode_frame(scene, s)
+            for key, opts in (("ridge", {}), ("entry", {"entry_px": tuple(truth.entry_px)}), ("paper", {"method": "paper"})):
+                try:
+                    hits[key].append(_curve_tip_errors(segment(img, scene.pixel_spacing_m, **opts), truth))
+                except ValueError:
+                    hits[key].append((np.inf, np.inf))
+            empty, _ = bmode_frame(random_bmode_scene(s, needle=False, **kw), s)
+            for key, opts in (("ridge", {}), ("paper", {"method": "paper"})):
+                try:
+                    segment(empty, scene.pixel_spacing_m, **opts)
+                except ValueError:
+                    said[key] += 1
+        row = [label]
+        for key in ("ridge", "entry", "paper"):
+            e = np.array(hits[key])
+            row += [float(np.mean(e[:, 0] <= 3.0)), float(np.mean(e[:, 1] <= 15.0))]
+        rows.append(row + [said["ridge"] / n, said["paper"] / n])
+    return rows
+
+
+def realistic_speed(repeat: int):
+    """Median ms per 640 x 480 realistic frame, polarity auto: (ridge, paper baseline)."""
+    scene = random_bmode_scene(7, interfaces=WALL)
+    img, _ = bmode_frame(scene, 7)
+    h = scene.pixel_spacing_m
+    ridge = median_time(lambda: segment(img, h, polarity="auto"), repeat) * 1e3
+    paper = median_time(lambda: segment(img, h, polarity="auto", method="paper"), repeat) * 1e3
+    return ridge, paper
+
+
+def print_realistic(quick: bool) -> None:
+    n = 8 if quick else 40
+    print(f"Realistic longitudinal B-mode: {n} frames of 640x480 px at 0.12 mm per scene (needle entering at the scan")
+    print("region's edge; margin, text, reverberation, shadow, TGC). Share of frames with the curve within 3 px / the tip")
+    print("within 15 px; 'no needle' = share of the same scenes without a needle where the method says so.")
+    print(f"{'scene':>28} | {'ridge curve':>11} {'tip':>5} | {'+entry curve':>12} {'tip':>5} | {'paper curve':>11} {'tip':>5} | {'no needle: ridge':>16} {'paper':>6}")
+    for r in realistic_accuracy(n):
+        print(f"{r[0]:>28} | {r[1]:>11.0%} {r[2]:>5.0%} | {r[3]:>12.0%} {r[4]:>5.0%} | {r[5]:>11.0%} {r[6]:>5.0%} | {r[7]:>16.0%} {r[8]:>6.0%}")
+    rep = 5 if quick else 15
+    ridge, paper = realistic_speed(rep)
+    print(f"Realistic speed, 640x480, polarity auto: segment (ridge) {ridge:.1f} ms/frame; papers' pipeline {paper:.1f} ms/frame "
+          f"(median of {rep}; target <= 20 ms)")
+
+
 # ---------------------------------------------------------------- main
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer frames and seeds (a smoke run)")
+    ap.add_argument("--section", choices=("all", "transverse", "longitudinal", "realistic"), default="all")
     args = ap.parse_args()
     quick = args.quick
     print(machine())
     print()
+    if args.section in ("all", "realistic"):
+        print_realistic(quick)
+        print()
+    if args.section == "realistic":
+        return
 
     seeds = [0, 1] if quick else [0, 1, 2, 3]
     n = 16 if quick else 40

@@ -187,3 +187,35 @@ def test_scene_checks():
         BModeScene(region_px=(0, 0, 10, 10))
     with pytest.raises(ValueError, match="the needle leaves the scan region"):
         bmode_frame(BModeScene(inserted_length_m=0.2), 0)
+
+
+# ---------------------------------------------------------------- camera frames
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_camera_frame_needle_in_gel_with_holder_and_jpeg(seed):
+    from needlebend.imaging.synthetic_camera import CameraScene, camera_frame
+
+    rng = np.random.default_rng(seed)
+    scene = CameraScene(entry_depth_m=float(rng.uniform(0.02, 0.05)), heading_deg=float(rng.uniform(-5, 5)),
+                        curvature_per_m=float(rng.uniform(-4, 4)), inserted_length_m=float(rng.uniform(0.04, 0.07)),
+                        light_angle_deg=float(rng.uniform(0, 180)))
+    img, truth = camera_frame(scene, seed)
+    assert truth.entry_px[0] == scene.gel_px[0]
+    seg = segment(img, scene.pixel_spacing_m, entry_px=tuple(truth.entry_px), inserted_length_m=scene.inserted_length_m)
+    assert seg.polarity == "dark"
+    curve, tip = errors(seg, truth)
+    assert curve <= 1.0 and tip <= 3.0
+
+
+def test_camera_effects_have_their_parameters():
+    from needlebend.imaging.synthetic_camera import CameraScene, camera_frame
+
+    plain = CameraScene(light_gradient=0.0, vignette=0.0, noise=0.0, jpeg_quality=None, blur_px=0.0, reflection=0.0, robot=False)
+    img, truth = camera_frame(plain, 0)
+    x0, y0, x1, y1 = plain.gel_px
+    assert img[y0 + 20, x0 + 20] == round(plain.gel_grey * 255) and img[5, 5] == round(plain.background_grey * 255)
+    c = np.round(truth.centreline_px[len(truth.centreline_px) // 2]).astype(int)
+    assert img[c[1], c[0]] == round(plain.needle_grey * 255)
+    lit = camera_frame(CameraScene(light_gradient=0.6, light_angle_deg=0.0, vignette=0.0, noise=0.0, jpeg_quality=None), 0)[0]
+    assert int(lit[y0 + 30, x1 - 30]) > int(lit[y0 + 30, x0 + 30]) + 30
+    shiny = camera_frame(CameraScene(reflection=0.8, noise=0.0, jpeg_quality=None, blur_px=0.0), 0)[0]
+    assert shiny[c[1] - 2 : c[1] + 1, c[0]].max() > img[c[1] - 2 : c[1] + 1, c[0]].max()

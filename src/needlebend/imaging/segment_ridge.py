@@ -338,8 +338,12 @@ def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, setting
     resid = max(float(settings.residual_px), 0.8 * geo.f)
     best, reasons = None, []
     strengths = ridge_strength(geo.work, needle_sigmas(geo.rw), tries)
-    for pol in tries:
-        pts = ridge_points(geo.work, geo.rw, pol, geo.valid, MIN_POINT_EVIDENCE, noise, smoothed=smoothed, strength=strengths[pol])
+    found = {pol: ridge_points(geo.work, geo.rw, pol, geo.valid, MIN_POINT_EVIDENCE, noise, smoothed=smoothed,
+                               strength=strengths[pol]) for pol in tries}
+    # the polarity with more evidence first: its needle bounds the other's search (a curve scores at
+    # most the evidence of all its points), as in the papers' pipeline
+    for pol in sorted(tries, key=lambda p: -float(np.sum(found[p].evidence))):
+        pts = found[pol]
         x, y = geo.to_px(pts.cols), geo.to_px(pts.rows)
         u, v = (x, y) if axis == "x" else (y, x)
         if u.size < settings.min_inliers:
