@@ -73,6 +73,8 @@ def test_library_errors_are_reworded_with_flags():
     assert exc.value.format_message() == "--tip-load-n must be in [-393, 393] N for this needle"
     assert reword("x 'd' exists and is not empty; pass force=True to write into it", {"force": "--force"}).endswith(
         "pass --force to write into it")
+    assert reword("'out/force' is not empty; pass force=True", {"force=True": "--force"}) == "'out/force' is not empty; pass --force"
+    assert reword("no needle (check polarity and the image)", {"polarity": "--polarity"}) == "no needle (check --polarity and the image)"
     assert reword("tip_loads must be ...", {"tip_load": "--tip-load-n"}) == "tip_loads must be ..."  # whole names only
 
 

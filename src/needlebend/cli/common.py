@@ -163,11 +163,12 @@ def library(fn, names: dict[str, str] | None = None):
 
 
 def reword(message: str, names: dict[str, str] | None = None) -> str:
-    """``message`` with the library parameter names in ``names`` replaced by their flags."""
+    """``message`` with the library parameter names in ``names`` replaced by their flags.
+
+    Whole words only (``tip_load`` is not ``tip_loads``); ``force=True`` becomes ``--force``.
+    """
     for param, flag in (names or {}).items():
-        if message.startswith(param + " "):
-            message = flag + message[len(param):]
-        message = re.sub(rf"\b{re.escape(param)}=True\b", flag, message)
+        message = re.sub(rf"(?<![\w-]){re.escape(param)}(=True)?(?![\w])", flag, message)
     return message
 
 
@@ -311,6 +312,6 @@ def output_folder(option: str, path, force: bool, inputs=()) -> Path:
     try:
         return check_output_folder(option, path, force=force, inputs=inputs)
     except (FileExistsError, ValueError) as exc:
-        raise click.UsageError(reword(str(exc), {"force": "--force"})) from None
+        raise click.UsageError(reword(str(exc), {"force=True": "--force"})) from None
     except OSError as exc:
         raise click.UsageError(f"{option} {str(path)!r}: cannot create the folder ({exc.strerror or exc})") from None

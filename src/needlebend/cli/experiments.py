@@ -17,7 +17,6 @@ folder that exists and is not empty is written into without ``--force``.
 
 from __future__ import annotations
 
-import json
 import math
 import shlex
 from pathlib import Path
@@ -27,7 +26,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..experiments import dataset as ds_mod
-from .common import n_links_type, output_file, output_folder, plural
+from .common import emit_json, n_links_type, output_file, output_folder, plural
 from ..experiments.presets import PRESETS
 
 __all__ = ["register", "simulate_cmd", "check_cmd", "evaluate_cmd", "demo_chain_cmd"]
@@ -208,7 +207,7 @@ def demo_chain_cmd(plot, force, as_json, preset, seed, sampled_depth_mm, keep):
     except ValueError as exc:
         raise click.UsageError(f"--sampled-depth-mm {sampled_depth_mm:g}: {str(exc).splitlines()[0]}") from None
     if as_json:
-        click.echo(json.dumps(run.as_dict()))
+        emit_json(run.as_dict())
         return
     from rich.table import Table
 

@@ -30,7 +30,6 @@ file, and replace an existing output only with ``--force``.
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from pathlib import Path
@@ -39,7 +38,7 @@ from typing import TYPE_CHECKING
 import click
 import numpy as np
 
-from .common import output_file, plural
+from .common import emit_json, output_file, plural, reword
 from .observations import segment_csv_options, segment_output, track_us_csv_options, tracked_output
 
 if TYPE_CHECKING:
@@ -51,6 +50,10 @@ MAX_SPACING_MM = 10.0
 MAX_RADIUS_MM = 10.0
 MAX_LENGTH_MM = 10_000.0
 
+
+#: segment()'s parameter names in its messages -> this command's flags
+_SEGMENT_FLAGS = {"entry_px": "--entry-px", "polarity": "--polarity", "inserted_length_m": "--inserted-length-mm",
+                  "the pixel spacing": "--mm-per-px"}
 
 # ---------------------------------------------------------------------- parsing
 def _pair(name: str, text: str | None) -> tuple[float, float] | None:
@@ -234,7 +237,7 @@ def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, roi_text, a
         "depth_from": tracked.depth_from,
     }
     if as_json:
-        click.echo(json.dumps(out))
+        emit_json(out)
         return
     lines = [
         f"[bold]{plural(seq.n_frames, 'frame')}[/bold] from {seq.source}; pixel {spacing_m[0] * 1e3:g} x {spacing_m[1] * 1e3:g} mm ({source});"
@@ -279,7 +282,8 @@ def _write_track_overlays(seq, result, targets, folder: Path, r_px):
 @click.option("--mm-per-px", "spacing_text", help="Pixel size, mm (square pixels; default: from the file).")
 @click.option("--entry-px", "entry_text", help="Where the needle enters the tissue, X,Y pixels.")
 @click.option("--inserted-length-mm", type=float, help="Inserted length; the tip is then found by arc length.")
-@click.option("--polarity", type=click.Choice(["dark", "bright", "auto"]), default="auto", show_default=True)
+@click.option("--polarity", type=click.Choice(["dark", "bright", "auto"]), default="auto", show_default=True,
+              help="Needle darker (camera) or brighter (ultrasound) than its surroundings; auto tries both.")
 @click.option("--roi", "roi_text", help="Region of interest X0,Y0,X1,Y1 px (X1, Y1 exclusive): the image is cut to it first.")
 @click.option("--method", type=click.Choice(["ridge", "paper"]), default="ridge", show_default=True,
               help="Candidate pixels: ridge filter in the scan region, or the papers' Sobel pipeline (baseline).")
@@ -327,14 +331,14 @@ def segment_cmd(image, spacing_text, entry_text, inserted_length_mm, polarity, r
         seg = segment(seq.frames[0], h, entry_px=entry, inserted_length_m=length_m, polarity=polarity, origin_m=seq.origin_m,
                       **options)
     except NoNeedle as exc:
-        reason = str(exc).splitlines()[0]
+        reason = reword(str(exc).splitlines()[0], _SEGMENT_FLAGS)
         if as_json:
-            click.echo(json.dumps({"found": False, "reason": reason, "confidence": 0.0, "source": str(image)}))
+            emit_json({"found": False, "reason": reason, "confidence": 0.0, "source": str(image)})
         else:
             click.echo(f"{image}: {reason}", err=True)
         raise click.exceptions.Exit(1) from None
     except ValueError as exc:
-        raise click.UsageError(f"{image}: {str(exc).splitlines()[0]}") from None
+        raise click.UsageError(f"{image}: {reword(str(exc).splitlines()[0], _SEGMENT_FLAGS)}") from None
     if overlay_path is not None:
         import imageio.v3 as iio
 
@@ -380,7 +384,7 @@ def _print_segmentation(image, seg, shaft, h, source, cols, rows, origin_m, over
     if seg.intensity_tip_px is not None:
         out["intensity_tip_px"] = [round(float(v), 2) for v in seg.intensity_tip_px]
     if as_json:
-        click.echo(json.dumps(out))
+        emit_json(out)
         return
     where = "" if region is None else f"; searched the {region.kind} {tuple(int(v) for v in region.bbox_px)} px"
     lines = [

@@ -105,7 +105,8 @@ def register(group: click.Group) -> None:
     @click.option("--depth-origin-mm", default="0,0,0", show_default=True, help="Needle-base translation with the tip at the surface, mm.")
     @click.option("--axis-px", default=None, help="Unbent needle position in the image, COLUMN,ROW px [default: first frame].")
     @click.option("--bend-axis", type=click.Choice(["x", "y"]), default="x", show_default=True, help="Image axis of the deflection.")
-    @click.option("--bend-sign", type=click.Choice(["1", "-1"]), default="1", show_default=True)
+    @click.option("--bend-sign", type=click.Choice(["1", "-1"]), default="1", show_default=True,
+                  help="1: deflection along +--bend-axis in the image; -1: against it.")
     @click.option("--probe", type=click.Choice(["follow", "fixed"]), default="follow", show_default=True,
                   help="The probe follows the tip, or is held at a fixed plane (--probe-depth-mm).")
     @click.option("--probe-depth-mm", type=float, default=None,

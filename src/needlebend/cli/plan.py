@@ -8,7 +8,6 @@ main ``needlebend`` group. mm on the command line, SI inside.
 
 from __future__ import annotations
 
-import json
 import math
 
 import click
@@ -20,7 +19,7 @@ from ..model.nonholonomic import NonholonomicModel
 from ..model.path_fit import identify_path
 from ..model.path_memory import PathMemoryModel
 from ..model.planning import MAX_FLIPS, plan
-from .common import build_needle, finite, needle_options
+from .common import build_needle, emit_json, finite, needle_options
 
 __all__ = ["register", "plan_cmd"]
 
@@ -50,7 +49,8 @@ def _pair(text: str) -> tuple[float, float]:
 @click.option("--max-flips", type=int, default=1, show_default=True, help=f"At most this many new flips (1 … {MAX_FLIPS}).")
 @click.option("--min-spacing-mm", type=float, default=10.0, show_default=True, help="Least distance between flips, mm.")
 @click.option("--tip-offset-mm", type=float, help="Measured tip deflection now, mm: the path is shifted through it.")
-@click.option("--model", "model_name", type=click.Choice(sorted(MODELS)), default="path-memory", show_default=True)
+@click.option("--model", "model_name", type=click.Choice(sorted(MODELS)), default="path-memory", show_default=True,
+              help="Needle model the plan is made with (path-memory: the shaft stays in its cut; nonholonomic: constant curvature).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def plan_cmd(tip_load_n, observe, probe_depth_mm, flips_mm, current_depth_mm, target_depth_mm, target_offset_mm,
              max_flips, min_spacing_mm, tip_offset_mm, model_name, as_json, **needle_opts):
@@ -70,7 +70,7 @@ def plan_cmd(tip_load_n, observe, probe_depth_mm, flips_mm, current_depth_mm, ta
     )
     curvature = _curvature(model, q, ident.k0)
     if as_json:
-        click.echo(json.dumps({
+        emit_json({
             "model": model_name, "foundation_modulus_n_per_m2": float(f"{ident.k0:.6g}"),
             "curvature_per_m": round(curvature, 6), "fit_converged": ident.converged,
             "made_flips_mm": [round(v * 1e3, 4) for v in p.made_flips],
@@ -79,7 +79,7 @@ def plan_cmd(tip_load_n, observe, probe_depth_mm, flips_mm, current_depth_mm, ta
             "target_offset_mm": round(p.target_offset * 1e3, 4),
             "predicted_offset_mm": round(p.predicted_offset * 1e3, 4), "miss_mm": round(p.miss * 1e3, 4),
             "band_mm": [round(v * 1e3, 4) for v in p.band], "plan_ms": round(p.time_s * 1e3, 3),
-        }))
+        })
         return
     table = Table(title=f"Bevel flips ({model_name} model)")
     table.add_column("quantity")

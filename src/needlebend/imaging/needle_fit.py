@@ -367,9 +367,9 @@ def fit_needle(
         if curves:
             raise ValueError(
                 "no needle found: every line found crosses the whole image or misses the entry point"
-                + (" (check --entry-px)" if entry_uv is not None else "")
+                + (" (check entry_px)" if entry_uv is not None else "")
             )
-        raise ValueError("no needle found: too few candidate pixels (check --polarity and the image)")
+        raise ValueError("no needle found: too few candidate pixels (check polarity and the image)")
     return max(ok, key=lambda c: c.score)
 
 
@@ -392,7 +392,7 @@ def arc_length_tip(model: QuadraticModel, u_entry: float, direction: float, leng
     if s[-1] < length_px:
         raise ValueError(
             f"inserted length ({length_px:.0f} px) is longer than the needle curve inside the image "
-            f"({s[-1]:.0f} px from the entry): check --inserted-length-mm and --mm-per-px"
+            f"({s[-1]:.0f} px from the entry): check inserted_length_m and the pixel spacing"
         )
     return float(np.interp(length_px, s, uu))
 

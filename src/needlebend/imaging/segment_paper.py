@@ -260,7 +260,7 @@ def paper_curve(img: np.ndarray, h: float, axis: str, entry_uv, polarity: str, s
         work = 1.0 - filtered if pol == "dark" else filtered
         u, v, w, noise = candidates[pol]
         if u.size < settings.min_inliers:
-            errors.append("no needle found: too few candidate pixels (check --polarity and the image)")
+            errors.append("no needle found: too few candidate pixels (check polarity and the image)")
             continue
         floor = best[0].score if best is not None else 0.0
         if float(w.sum()) <= floor:
