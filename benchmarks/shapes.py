@@ -80,7 +80,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer repeats")
     args = parser.parse_args()
     repeat = 5 if args.quick else 15
-    model = nb.LumpedModel(nb.Needle(0.2, 200e9, 0.635e-3, 0.5e-3))
+    model = nb.LumpedModel(nb.PAPER_NEEDLE)
     obs = observations(model, np.random.default_rng(0))
     print(machine())
     print(f"{len(DEPTHS)} shapes x {POINTS} points, Q = {Q} N, k0 = {K0}, k1 = {K1}, noise {NOISE * 1e6:g} um; medians of {repeat}")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -103,3 +104,23 @@ def test_predict_loads_only_what_it_uses():
     assert "needlebend.model.lumped" in mods
     assert _heavy(mods) == [] and "scipy" not in mods
     assert not {"needlebend.cli.imaging", "needlebend.cli.live", "needlebend.cli.experiments"} & mods
+
+
+def _python_sources():
+    for top in ("src", "tests", "benchmarks", "docs"):
+        yield from (p for p in (ROOT / top).rglob("*.py") if p != Path(__file__).resolve())
+
+
+def test_one_place_for_the_papers_needle_and_the_plot_backend():
+    """PAPER_NEEDLE's numbers and matplotlib.use("Agg") are written once (model/needle.py, plotting.py)."""
+    literal = re.compile(r"Needle\(\s*0\.20*\s*,\s*200e9\s*,\s*0\.635e-3\s*,\s*0\.5e-3\s*\)")
+    needles, backends = [], []
+    for path in _python_sources():
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            where = f"{path.relative_to(ROOT)}:{n}"
+            if literal.search(line) and ">>>" not in line:
+                needles.append(where)
+            if "matplotlib.use(" in line:
+                backends.append(where)
+    assert [w.split(":")[0] for w in needles] == ["src/needlebend/model/needle.py"], needles
+    assert [b.split(":")[0] for b in backends] == ["src/needlebend/plotting.py"], backends

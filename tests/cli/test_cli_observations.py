@@ -13,12 +13,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from needlebend import LumpedModel, Needle
+from needlebend import LumpedModel
 from needlebend.cli.app import main
 from needlebend.imaging.io import ImageSequence, write_plus_metafile
 from needlebend.imaging.synthetic import LongitudinalScene, TransverseScene, longitudinal_image, transverse_sequence
+from needlebend.model.needle import PAPER_NEEDLE
 
-NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
+NEEDLE = PAPER_NEEDLE
 MODEL = LumpedModel(NEEDLE)
 Q, K0, K1 = 2.0, 800.0, 1.5
 NEEDLE_ARGS = ["--gauge", "18", "--r-in-mm", "0.5"]  # the paper's 18 G needle, r_in 0.5 mm

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from needlebend import Needle
 from needlebend.experiments import rod_kernel as rk
 from needlebend.experiments.simulator import SolverSettings, Tissue, _mesh
+from needlebend.model.needle import PAPER_NEEDLE
 
-NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
+NEEDLE = PAPER_NEEDLE
 
 
 def _setup(memory: bool, seed: int = 0):

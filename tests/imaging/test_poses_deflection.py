@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from needlebend import Needle
 from needlebend.experiments.presets import PRESETS, nominal_tissue
 from needlebend.experiments.simulator import simulate_insertion
 from needlebend.imaging.deflection import shaft_deflection, track_deflection
@@ -17,8 +16,9 @@ from needlebend.imaging.longitudinal import segment
 from needlebend.imaging.poses import insertion_depths, sequence_depths
 from needlebend.imaging.synthetic import LongitudinalScene, longitudinal_image
 from needlebend.model.observations import ReferenceAxis
+from needlebend.model.needle import PAPER_NEEDLE
 
-NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
+NEEDLE = PAPER_NEEDLE
 
 
 def _poses(depths_m, rng, noise_mm=0.02, hub_mm=(3.0, -2.0, 10.0)):

@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from needlebend import LumpedModel, Needle, identify, reachable_deflection
 from needlebend.model.identification import identify_fixed_plane
 from needlebend.model.k0_roots import MONOTONE_LOAD, is_monotone, k0_roots
+from needlebend.model.needle import PAPER_NEEDLE
 
-PAPER_NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
 MODEL = LumpedModel(PAPER_NEEDLE, n_links=50)
 BIG_Q = 25.0  # N: Q·L²/EI ≈ 64, the free needle curls past its axis
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from needlebend import LumpedModel, Needle
+from needlebend import LumpedModel
 from needlebend.model.fit import fit_observations
 from needlebend.model.observation_files import (
     TRACKED_COLUMNS,
@@ -16,8 +16,9 @@ from needlebend.model.observation_files import (
     read_tracked,
 )
 from needlebend.model.observations import ReferenceAxis
+from needlebend.model.needle import PAPER_NEEDLE
 
-MODEL = LumpedModel(Needle(0.2, 200e9, 0.635e-3, 0.5e-3))
+MODEL = LumpedModel(PAPER_NEEDLE)
 L = 0.2
 
 

@@ -13,15 +13,16 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from needlebend import LumpedModel, Needle, identify
+from needlebend import LumpedModel, identify
 from needlebend.experiments.presets import PRESETS, nominal_tissue
 from needlebend.experiments.simulator import simulate_insertion
 from needlebend.model.axis import fit_axis, rotate_frame
 from needlebend.model.fit import fit_observations
 from needlebend.model.observations import Observation, ObservationSet, ReferenceAxis, tracked_observations
 from needlebend.model.shapes import shape_observations, to_bending_plane
+from needlebend.model.needle import PAPER_NEEDLE
 
-NEEDLE = Needle(0.2, 200e9, 0.635e-3, 0.5e-3)
+NEEDLE = PAPER_NEEDLE
 MODEL = LumpedModel(NEEDLE)
 L = NEEDLE.length
 TRUE = dict(tip_load=2.0, k0=800.0, k1=1.5)
