@@ -56,6 +56,10 @@ Loads
 * **Friction**: f = −b(x)·(cos θ, sin θ) per unit length in the tissue, against
   the needle's advance. It and P load the shaft in compression (the
   beam-column effect is part of (R1): n enters the moment balance).
+* **Bevel rotations** (``flips``): a 180° rotation of the bevel at insertion
+  depth f reverses Q for every step past f; ``duty_cycle`` (spinning for a
+  fraction α of the advance, which averages the transverse force away)
+  scales Q by 1 − α.
 
 Consequence of (R3): the shaft follows the tip. Away from the tip the springs
 hold the needle on its own path; near the tip, over the foundation's length
@@ -102,6 +106,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from .._checks import check_in_range, check_nonnegative, check_positive
+from ..model._bevel import check_flips
 from ..model.needle import Needle
 from . import rod_kernel as rk
 
@@ -514,6 +519,8 @@ def simulate_insertion(
     settings: SolverSettings | None = None,
     tip_force: str = "follower",
     path_memory: bool = True,
+    flips=(),
+    duty_cycle: float = 0.0,
 ) -> Insertion:
     """Quasi-static insertion of ``needle`` into ``tissue`` (module docstring, eqs. R1–R3).
 
@@ -528,6 +535,14 @@ def simulate_insertion(
         Bevel force fixed in the tip's frame (R2), or of fixed direction.
     path_memory : bool
         True: springs anchor on the cut path (R3). False: on the straight axis.
+    flips : sequence of float
+        Insertion depths (m, strictly increasing, in [0, L]) at which the bevel
+        is rotated by 180°: the transverse tip force Q reverses for every step
+        past a flip (the internal steps end on each flip depth).
+    duty_cycle : float
+        Fraction of the advance spent spinning the needle (duty-cycled
+        insertion), in [0, 1): a spinning bevel's transverse force averages
+        out, so Q is scaled by 1 − duty_cycle.
 
     Returns
     -------
@@ -544,8 +559,12 @@ def simulate_insertion(
         raise ValueError(f"depths must be in [0, {L:g}] m, the needle length (got {dep.min():g} … {dep.max():g})")
     if np.any(np.diff(dep) <= 0):
         raise ValueError("depths must be strictly increasing")
+    flips = check_flips(flips, L)
+    duty = check_in_range("duty_cycle", duty_cycle, 0.0, 1.0, closed_low=True)
+    if duty >= 1.0:
+        raise ValueError(f"duty_cycle must be in [0, 1) (got {duty_cycle!r})")
     rod = _Rod(needle, tissue, st, tip_force, path_memory)
-    grid = _step_grid(dep, st)
+    grid = _step_grid(np.union1d(dep, [f for f in flips if f > 0.0]), st)
     # straight needle with the tip at the surface
     z = np.zeros((rod.N + 1, 6))
     z[:, 0] = rod.s - L
@@ -562,6 +581,7 @@ def simulate_insertion(
             linear = _predict(history[-2:], d)
             # tip forces of the layer the tip reaches in this step (its previous depth plus the advance)
             q, p = tissue.tip_forces(float(linear[-1, 0]))
+            q *= (1.0 - duty) * (-1.0) ** sum(d > f + 1e-12 for f in flips)  # the bevel's side
             guesses = (_predict(history, d), linear) if len(history) == 3 else (linear,)
             z, it = rod.solve(guesses, x_base, np.asarray(path_x), np.asarray(path_y), q, p)
             total_it += it
