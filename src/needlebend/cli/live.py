@@ -82,6 +82,8 @@ def _device_options(f):
             ("--point-device", "tip_point", "outgoing POINT of the predicted tip"),
             ("--path-device", "path", "outgoing POLYDATA of the predicted path"),
             ("--status-device", "status", "outgoing STRING status"),
+            ("--bevel-device", "bevel", "incoming STRING flip/0/180 or TRANSFORM roll of the bevel"),
+            ("--planned-path-device", "planned_path", "outgoing POLYDATA of the path with the planned flips"),
         ]
     ):
         f = click.option(flag, attr + "_name", default=getattr(d, attr), show_default=True, help=f"Device name: {what}.")(f)
@@ -113,6 +115,11 @@ def register(group: click.Group) -> None:
                   help="Fixed probe: depth of its plane below the tissue surface, mm (required with --probe fixed).")
     @click.option("--fixed-model", type=click.Choice(["path-memory", "lumped"]), default="path-memory", show_default=True,
                   help="Fixed probe: the model fitted to the shaft offsets (docs/live.md).")
+    @click.option("--target-depth-mm", type=float, default=None,
+                  help="Plan bevel flips to a target at this depth, mm: flips in the status, the planned path published.")
+    @click.option("--target-offset-mm", type=float, default=0.0, show_default=True,
+                  help="Lateral offset wanted at the target depth, mm (0: on the axis).")
+    @click.option("--flip-spacing-mm", type=float, default=10.0, show_default=True, help="Least distance between flips, mm.")
     @click.option("--session", "session", default=None, help="New session folder to record to [default: needlebend-session-DATE].")
     @click.option("--no-record", is_flag=True, help="Record nothing.")
     @click.option("--no-images", is_flag=True, help="Record the messages but not the frames.")
@@ -121,7 +128,7 @@ def register(group: click.Group) -> None:
                   help="SD of a tracked deflection, mm: the status then carries the 95 % interval of the final tip.")
     def serve(gauge, length_mm, r_out_mm, r_in_mm, youngs_gpa, material, n_links, tip_load_n, k1, final_depth_mm,
               connect, listen, publish_listen, depth_axis, depth_origin_mm, axis_px, bend_axis, bend_sign, probe,
-              probe_depth_mm, fixed_model, session,
+              probe_depth_mm, fixed_model, target_depth_mm, target_offset_mm, flip_spacing_mm, session,
               no_record, no_images, duration_s, deflection_sd_mm, **names):
         """Live guidance: track, identify and publish the predicted tip over OpenIGTLink."""
         from ..live import DeviceNames, LinkSpec, LiveConfig, LiveService
@@ -132,6 +139,9 @@ def register(group: click.Group) -> None:
             raise click.UsageError("--tip-load-n must be non-zero (got 0)")
         in_range("--k1", k1, *K1_RANGE, "", closed_low=True)
         in_range("--final-depth-mm", final_depth_mm, 0.0, length_mm, "mm")
+        in_range("--target-depth-mm", target_depth_mm, 0.0, length_mm, "mm")
+        in_range("--target-offset-mm", target_offset_mm, -length_mm, length_mm, "mm", closed_low=True)
+        in_range("--flip-spacing-mm", flip_spacing_mm, 0.0, length_mm, "mm", closed_low=True)
         finite("--duration-s", duration_s, positive=True)
         in_range("--deflection-sd-mm", deflection_sd_mm, 0.0, 10.0, "mm")
         if probe == "fixed":
@@ -164,6 +174,8 @@ def register(group: click.Group) -> None:
                 bend_axis=bend_axis, bend_sign=int(bend_sign), depth_axis=_triple("--depth-axis", depth_axis, 3),
                 depth_origin_mm=_triple("--depth-origin-mm", depth_origin_mm, 3), probe=probe,
                 probe_depth=probe_depth_mm * 1e-3 if probe == "fixed" else None, fixed_model=fixed_model,
+                target_depth=None if target_depth_mm is None else target_depth_mm * 1e-3,
+                target_offset=target_offset_mm * 1e-3, flip_spacing=flip_spacing_mm * 1e-3,
                 deflection_sd=None if deflection_sd_mm is None else deflection_sd_mm * 1e-3,
             )
         except ValueError as exc:

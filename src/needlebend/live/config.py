@@ -29,8 +29,11 @@ class DeviceNames:
     force : str
         Incoming NDARRAY (or STRING of numbers) of base force/torque:
         ``Fx Fy Fz Tx Ty Tz`` in N and N·m.
-    tip_transform, tip_point, path, status, virtual_sensor : str
-        Outgoing.
+    bevel : str
+        Incoming STRING (``flip``, ``0``, ``180``) or TRANSFORM (the needle's
+        roll about the insertion axis): the bevel's rotation state.
+    tip_transform, tip_point, path, status, virtual_sensor, planned_path : str
+        Outgoing (``planned_path``: the path with the planned flips, with a target).
     """
 
     image: str = "Image_Reference"
@@ -42,6 +45,8 @@ class DeviceNames:
     path: str = "PredictedPath"
     status: str = "NeedlebendStatus"
     virtual_sensor: str = "VirtualSensorTip"
+    bevel: str = "BevelRotation"
+    planned_path: str = "PlannedPath"
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
@@ -107,6 +112,12 @@ class LiveConfig:
         (:mod:`needlebend.model.path_memory`, the shaft stays where the tip
         crossed the plane; default: 0.07 mm tip error after 60 mm on a
         simulated insertion against 1.25 mm, docs/live.md) or the lumped model.
+    target_depth, target_offset : float
+        A target (m): after every refit the flips that bring the tip to the
+        lateral ``target_offset`` at ``target_depth`` are planned
+        (:mod:`needlebend.live.steering`); None: no target.
+    flip_spacing : float
+        Least distance between flips, m.
     deflection_sd : float or None
         SD of a tracked deflection, m: the status then carries the 95 %
         interval of the tip at ``final_depth`` that it implies
@@ -156,6 +167,9 @@ class LiveConfig:
     start_motion: float = 0.1e-3
     static_depth: float = 0.030
     fixed_model: str = "path-memory"
+    target_depth: float | None = None
+    target_offset: float = 0.0
+    flip_spacing: float = 10e-3
 
     def __post_init__(self):
         if not math.isfinite(self.tip_load) or self.tip_load == 0:
@@ -189,6 +203,12 @@ class LiveConfig:
                 raise ValueError(f"fixed_model must be 'path-memory' or 'lumped' (got {self.fixed_model!r})")
         elif self.probe_depth is not None:
             raise ValueError(f"probe_depth is only for a fixed probe (got {self.probe_depth!r} with probe='follow')")
+        if self.target_depth is not None and not (isinstance(self.target_depth, (int, float)) and 0 < self.target_depth <= L):
+            raise ValueError(f"target_depth must be in (0, {L:g}] m, the needle length (got {self.target_depth!r})")
+        if not (math.isfinite(self.target_offset) and abs(self.target_offset) <= L):
+            raise ValueError(f"target_offset must be in [-{L:g}, {L:g}] m (got {self.target_offset!r})")
+        if not (math.isfinite(self.flip_spacing) and 0 <= self.flip_spacing <= L):
+            raise ValueError(f"flip_spacing must be in [0, {L:g}] m (got {self.flip_spacing!r})")
         sd = self.deflection_sd
         if sd is not None and not (isinstance(sd, (int, float)) and 0 < sd <= 0.01):
             raise ValueError(f"deflection_sd must be in (0, 0.01] m (got {sd!r})")

@@ -36,6 +36,7 @@ from ..imaging.transverse import Tracker
 from ..model.identification import Identification, identify, identify_fixed_plane, reachable_deflection
 from ..model.path_fit import identify_path
 from ..model.path_memory import PathMemoryModel
+from .steering import SteeringPlan
 from .config import LiveConfig
 
 __all__ = ["FrameResult", "GuidanceCore"]
@@ -58,6 +59,7 @@ class _Estimate:
     path_ras_mm: np.ndarray | None = None
     depth: float = math.nan
     final_interval: tuple | None = None  # (low, high) tip deflection at final_depth, m
+    planned_ras_mm: np.ndarray | None = None  # the path with the planned flips (with a target)
 
 
 @dataclass(frozen=True)
@@ -135,6 +137,9 @@ class GuidanceCore:
         self._history: deque = deque(maxlen=2000)  # (depth, position along the bend axis px) of found frames
         self._fits: deque = deque(maxlen=200)  # (depth, fit) of the refits
         self._still_fit = None  # while the tracked point looks still: the fit from before, and no learning
+        self._bevel = (1, (), "")  # (side, flips made m, reason it cannot be used): live.steering.BevelState
+        self.steering = None if config.target_depth is None else SteeringPlan(
+            config.model.needle, config.tip_load, config.target_depth, config.target_offset, config.flip_spacing)
 
     @property
     def observations(self) -> list[tuple[float, float]]:
@@ -152,7 +157,8 @@ class GuidanceCore:
 
     # ------------------------------------------------------------ one frame
     def process_frame(self, image: np.ndarray, matrix_mm: np.ndarray, depth: float, timestamp: float,
-                      force: tuple[float, float] | None = None, extra_status: dict | None = None) -> FrameResult:
+                      force: tuple[float, float] | None = None, extra_status: dict | None = None,
+                      bevel: tuple | None = None) -> FrameResult:
         """Track one frame and build what to publish (the observation waits for :meth:`learn`).
 
         Parameters
@@ -169,7 +175,13 @@ class GuidanceCore:
             Latest base force (N) and moment (N·m) for the virtual sensor (Lehmann et al.).
         extra_status : dict, optional
             More ``key: value`` pairs for the status (e.g. the service's counters).
+        bevel : (side, flips, reason), optional
+            The bevel's state (:meth:`needlebend.live.steering.BevelState.snapshot`):
+            side ±1, flips made (m) and, when the roll is neither 0° nor 180°,
+            why frames are held.
         """
+        if bevel is not None:
+            self._bevel = bevel
         cfg, est = self.config, self._est
         self.n_frames += 1
         reason, waiting = "", False
@@ -187,6 +199,8 @@ class GuidanceCore:
         elif not -cfg.depth_margin <= depth <= cfg.model.needle.length:
             reason = (f"depth {depth * 1e3:.1f} mm is implausible: outside [{-cfg.depth_margin * 1e3:g}, "
                       f"{cfg.model.needle.length * 1e3:g}] mm (the needle length)")
+        elif self._bevel[2]:  # a roll neither 0° nor 180°: not modelled
+            reason = self._bevel[2]
         elif cfg.probe == "fixed" and depth < cfg.probe_depth - _PLANE_TOL:
             waiting = True
             reason = (f"waiting for the tip to reach the probe plane at {cfg.probe_depth * 1e3:.1f} mm "
@@ -240,10 +254,14 @@ class GuidanceCore:
         for d, v in self._waiting_obs:
             self._observe(d, v, refit=False)
         self._waiting_obs = []
+        refits = self.stats["refits"]
         if self.config.probe == "fixed":
             self._observe_fixed(result.depth, result.tracked_deflection)
         else:
             self._observe(result.depth, result.tracked_deflection)
+        if self.steering is not None and self.stats["refits"] > refits:  # replan after every refit
+            plane = self.config.probe_depth if self.config.probe == "fixed" else None
+            self.steering.update(self.observations, result.depth, self._bevel[1], plane_depth=plane)
 
     def step(self, image, matrix_mm, depth: float, timestamp: float, **kw) -> FrameResult:
         """:meth:`process_frame` then :meth:`learn` (for callers that do not publish in between)."""
@@ -316,6 +334,8 @@ class GuidanceCore:
 
         tip_ras = ras([tip], [depth])[0]
         path_ras = None if grid is None else ras(path, grid)
+        planned = None if self.steering is None else self.steering.path(cfg.path_step)
+        est.planned_ras_mm = None if planned is None else ras(planned[1], planned[0])
         return tip, tip_ras, path_ras
 
     # ------------------------------------------------------------ identification
@@ -513,6 +533,10 @@ class GuidanceCore:
         if cfg.probe == "fixed":
             status["probe_depth_mm"] = round(cfg.probe_depth * 1e3, 3)
             status["waiting"] = int(waiting)
+        if self.steering is not None:
+            status.update(self.steering.status())
+            status["bevel_deg"] = 0 if self._bevel[0] == 1 else 180
+            status["flips_made_mm"] = ",".join(f"{v * 1e3:.2f}" for v in self._bevel[1]) or "none"
         if reason:
             status["reason"] = reason.replace(";", ",")
         if virtual_sensor is not None:
@@ -534,6 +558,11 @@ class GuidanceCore:
             lines = np.concatenate([[n], np.arange(n)]).astype(np.uint32)
             msgs.append(pyigtl.PolyDataMessage(points=est.path_ras_mm.astype(np.float32), lines=lines, timestamp=ts,
                                                device_name=d.path))
+        if est.planned_ras_mm is not None and len(est.planned_ras_mm) > 1:
+            n = len(est.planned_ras_mm)
+            lines = np.concatenate([[n], np.arange(n)]).astype(np.uint32)
+            msgs.append(pyigtl.PolyDataMessage(points=est.planned_ras_mm.astype(np.float32), lines=lines, timestamp=ts,
+                                               device_name=d.planned_path))
         if virtual_sensor is not None:
             msgs.append(pyigtl.StringMessage(f"{virtual_sensor * 1e3:.4f}", timestamp=ts, device_name=d.virtual_sensor))
         text = "; ".join(f"{k}={v}" for k, v in status.items())

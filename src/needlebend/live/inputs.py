@@ -25,6 +25,7 @@ from collections import deque
 import numpy as np
 
 from .config import LiveConfig
+from .steering import BevelState
 
 __all__ = ["CLOCK_TOLERANCE_S", "Inputs", "parse_depth_text"]
 
@@ -64,6 +65,7 @@ class Inputs:
         self._last_ts: dict[str, float] = {}  # newest timestamp per stream ("depth", "frame")
         self.ignored = 0
         self.rule: str | None = None  # "timestamp" or "arrival", once a frame has been paired
+        self.bevel = BevelState()  # the bevel's rotation state (live.steering), from the ``bevel`` device
 
     def _stamp_ok(self, stream: str, ts: float) -> tuple[bool, str]:
         """Whether a message's timestamp can be used for pairing, and if not why."""
@@ -103,6 +105,8 @@ class Inputs:
                 ax = np.asarray(cfg.depth_axis, float)
                 depth = float(np.dot(m[:3, 3] - np.asarray(cfg.depth_origin_mm, float), ax / np.linalg.norm(ax))) * 1e-3
                 self._add_depth(ts, depth, t_arrival)
+            elif dev == d.bevel:
+                self.bevel.apply_transform(m, cfg.depth_axis, self.latest_depth)
             else:
                 self.ignored += 1
             return payload
@@ -112,6 +116,8 @@ class Inputs:
                 self._add_depth(ts, parse_depth_text(text), t_arrival)
             elif dev == d.force:
                 self._set_force(ts, np.array([float(v) for v in text.replace(",", " ").split()]))
+            elif dev == d.bevel:
+                self.bevel.apply_text(text, self.latest_depth)
             else:
                 self.ignored += 1
             return text
@@ -141,6 +147,12 @@ class Inputs:
             raise ValueError(f"force/torque needs finite entries {i} and {j} (got {arr.size} values)")
         with self._lock:
             self._force = (ts, float(arr[i]), float(arr[j]))
+
+    @property
+    def latest_depth(self) -> float:
+        """The latest depth received, m (NaN before any): where a bevel flip is made."""
+        with self._lock:
+            return float(self._depths[-1][1]) if self._depths else math.nan
 
     @property
     def force(self) -> tuple[float, float] | None:

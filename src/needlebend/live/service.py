@@ -340,7 +340,8 @@ class LiveService:
             depth = self.inputs.depth_at(f.timestamp, f.t_received, f.stamp)
             extra["pairing"] = self.inputs.rule or "none"
             result = self.core.process_frame(f.msg.image, ras_matrix(f.msg), depth, f.timestamp,
-                                             force=self.inputs.force, extra_status=extra)
+                                             force=self.inputs.force, extra_status=extra,
+                                             bevel=self.inputs.bevel.snapshot())
         self._publish(result)
         latency = time.perf_counter() - f.t_received
         self.latencies.append(latency)
