@@ -153,6 +153,48 @@ def _metadata(preset: Preset, seed, n, probe_plane, thin: ThinSample, settings: 
     }
 
 
+def _insertion_table(ins_id: str, preset: Preset, tissue, st: SolverSettings, rng: np.random.Generator, measure,
+                     ctx: MeasurementContext, thin_sample: ThinSample) -> InsertionTable:
+    """One simulated insertion as a table (the draws from ``rng`` in a fixed order: the same seed, the same dataset)."""
+    depths = preset.depths
+    probe_plane_depth = ctx.probe_plane_depth
+    ins = simulate_insertion(preset.needle, tissue, depths, settings=st)
+    cols = {"depth_mm": depths * 1e3}
+    measured = measure(ins, rng, ctx)
+    cols["tip_deflection_mm"] = measured.pop("tip_deflection_mm")
+    cols["true_tip_deflection_mm"] = ins.tip_lateral * 1e3
+    if probe_plane_depth is not None:
+        cols["true_probe_deflection_mm"] = ins.shaft_lateral_at(probe_plane_depth) * 1e3
+    n = depths.size
+    cols["force_y_n"] = ins.sensor_force() + FORCE_NOISE * rng.standard_normal(n)
+    cols["moment_x_nm"] = ins.sensor_moment(0.0) + MOMENT_NOISE * rng.standard_normal(n)
+    cols["axial_force_n"] = ins.base_axial_force + FORCE_NOISE * rng.standard_normal(n)
+    cols.update(measured)
+    thin_layer = tissue.layers[preset.thin_sample_layer]
+    axial = synthetic_axial_recording(
+        thickness=thin_sample.thickness,
+        axial_force=thin_layer.axial_tip_force,
+        friction_per_length=thin_layer.friction,
+        speed=thin_sample.speed,
+        rate=thin_sample.rate,
+        noise=thin_sample.noise,
+        seed=int(rng.integers(2**32)),
+    )
+    axial_cols = {"time_s": axial.time, "depth_mm": axial.depth * 1e3, "axial_force_n": axial.force}
+    truth = {
+        "depth_mm": depths * 1e3,
+        "arc_mm": ins.shape_arc * 1e3,
+        "axial_mm": ins.shape_axial * 1e3,
+        "lateral_mm": ins.shape_lateral * 1e3,
+        "tip_axial_mm": ins.tip_axial * 1e3,
+        "tip_angle_rad": ins.tip_angle,
+        "path_x_mm": ins.path_x * 1e3,
+        "path_y_mm": ins.path_y * 1e3,
+        "tip_load_n": ins.tip_load,
+    }
+    return InsertionTable(ins_id, cols, axial_cols, truth)
+
+
 def simulate_experiment(
     preset,
     n_insertions: int,
@@ -208,48 +250,13 @@ def simulate_experiment(
     measure = measure or NoisyTipMeasurement(preset.measurement)
     describe = getattr(measure, "describe", None)
     blocks = describe(preset, probe_plane_depth) if callable(describe) else {}
-    depths = preset.depths
     tables, draws = [], []
     width = max(2, len(str(n_insertions)))
     for i in range(n_insertions):
         ins_id = f"{i + 1:0{width}d}"
         tissue, drawn = sample_tissue(preset, rng)
-        ins = simulate_insertion(preset.needle, tissue, depths, settings=st)
         ctx = MeasurementContext(ins_id, out / "images" / ins_id, out, probe_plane_depth, overwrite=force)
-        cols = {"depth_mm": depths * 1e3}
-        measured = measure(ins, rng, ctx)
-        cols["tip_deflection_mm"] = measured.pop("tip_deflection_mm")
-        cols["true_tip_deflection_mm"] = ins.tip_lateral * 1e3
-        if probe_plane_depth is not None:
-            cols["true_probe_deflection_mm"] = ins.shaft_lateral_at(probe_plane_depth) * 1e3
-        n = depths.size
-        cols["force_y_n"] = ins.sensor_force() + FORCE_NOISE * rng.standard_normal(n)
-        cols["moment_x_nm"] = ins.sensor_moment(0.0) + MOMENT_NOISE * rng.standard_normal(n)
-        cols["axial_force_n"] = ins.base_axial_force + FORCE_NOISE * rng.standard_normal(n)
-        cols.update(measured)
-        thin_layer = tissue.layers[preset.thin_sample_layer]
-        axial = synthetic_axial_recording(
-            thickness=thin_sample.thickness,
-            axial_force=thin_layer.axial_tip_force,
-            friction_per_length=thin_layer.friction,
-            speed=thin_sample.speed,
-            rate=thin_sample.rate,
-            noise=thin_sample.noise,
-            seed=int(rng.integers(2**32)),
-        )
-        axial_cols = {"time_s": axial.time, "depth_mm": axial.depth * 1e3, "axial_force_n": axial.force}
-        truth = {
-            "depth_mm": depths * 1e3,
-            "arc_mm": ins.shape_arc * 1e3,
-            "axial_mm": ins.shape_axial * 1e3,
-            "lateral_mm": ins.shape_lateral * 1e3,
-            "tip_axial_mm": ins.tip_axial * 1e3,
-            "tip_angle_rad": ins.tip_angle,
-            "path_x_mm": ins.path_x * 1e3,
-            "path_y_mm": ins.path_y * 1e3,
-            "tip_load_n": ins.tip_load,
-        }
-        tables.append(InsertionTable(ins_id, cols, axial_cols, truth))
+        tables.append(_insertion_table(ins_id, preset, tissue, st, rng, measure, ctx, thin_sample))
         draws.append({"id": ins_id, **drawn})
         if progress is not None:
             progress(i + 1, n_insertions)

@@ -255,55 +255,71 @@ def _validate_table(root: Path, rel: str, length_mm: float, probe_fixed: bool):
     counts: dict[str, tuple[int | None, str]] = {}
     for h in header:
         if h.endswith("_image"):
-            paths = []
-            for text, line in cols[h]:
-                if text == "":
-                    paths.append(None)
-                    continue
-                file_, frame, why = _split_frame(text)
-                if why:
-                    probs.append(Problem(rel, why, row=line, column=h))
-                elif not inside(file_):
-                    probs.append(Problem(rel, f"must be a relative path inside the dataset folder (got {text!r})", row=line, column=h))
-                elif not (root / file_).is_file():
-                    probs.append(Problem(rel, f"names an image that does not exist ({file_})", row=line, column=h))
-                else:
-                    if file_ not in counts:
-                        counts[file_] = _image_frames(root, file_)
-                    have, why = counts[file_]
-                    if have is None:
-                        if why:  # said once per file, at its first reference
-                            probs.append(Problem(rel, f"names an image that cannot be read ({file_}): {why}", row=line, column=h))
-                            counts[file_] = (None, "")
-                    elif frame is not None and frame >= have:
-                        probs.append(Problem(rel, f"names frame {frame} of {file_}, which has {have} frames (0 to {have - 1})",
-                                             row=line, column=h))
-                paths.append((file_, frame))
-            images[h] = paths
+            images[h] = _image_column(root, rel, h, cols[h], counts, probs)
+        else:
+            values[h] = _number_column(rel, h, cols[h], probs)
+    probs += _check_values(rel, values, np.array(nums), header_line, length_mm, probe_fixed)
+    return probs, (values, images, np.array(nums))
+
+
+def _image_column(root: Path, rel: str, h: str, cells, counts: dict, probs: list) -> list:
+    """(file, frame) per cell of an image column (None where empty); problems appended to ``probs``."""
+    paths = []
+    for text, line in cells:
+        if text == "":
+            paths.append(None)
             continue
-        known = h in COLUMNS
-        arr = np.empty(len(cols[h]))
-        for idx, (text, line) in enumerate(cols[h]):
-            if text == "":
-                if known and not COLUMNS[h]:
-                    probs.append(Problem(rel, "must not be empty", row=line, column=h))
-                arr[idx] = np.nan
-                continue
-            try:
-                v = float(text)
-            except ValueError:
-                if known:
-                    probs.append(Problem(rel, f"must be a number (got {text!r})", row=line, column=h))
-                arr[idx] = np.nan
-                continue
-            if not math.isfinite(v):
-                if known:
-                    probs.append(Problem(rel, f"must be finite; leave the cell empty where nothing was measured (got {text!r})",
-                                         row=line, column=h))
-                v = np.nan
-            arr[idx] = v
-        values[h] = arr
-    lines = np.array(nums)
+        file_, frame, why = _split_frame(text)
+        if why:
+            probs.append(Problem(rel, why, row=line, column=h))
+        elif not inside(file_):
+            probs.append(Problem(rel, f"must be a relative path inside the dataset folder (got {text!r})", row=line, column=h))
+        elif not (root / file_).is_file():
+            probs.append(Problem(rel, f"names an image that does not exist ({file_})", row=line, column=h))
+        else:
+            if file_ not in counts:
+                counts[file_] = _image_frames(root, file_)
+            have, why = counts[file_]
+            if have is None:
+                if why:  # said once per file, at its first reference
+                    probs.append(Problem(rel, f"names an image that cannot be read ({file_}): {why}", row=line, column=h))
+                    counts[file_] = (None, "")
+            elif frame is not None and frame >= have:
+                probs.append(Problem(rel, f"names frame {frame} of {file_}, which has {have} frames (0 to {have - 1})",
+                                     row=line, column=h))
+        paths.append((file_, frame))
+    return paths
+
+
+def _number_column(rel: str, h: str, cells, probs: list) -> np.ndarray:
+    """A numeric column (NaN for empty cells); problems of known columns appended to ``probs``."""
+    known = h in COLUMNS
+    arr = np.empty(len(cells))
+    for idx, (text, line) in enumerate(cells):
+        if text == "":
+            if known and not COLUMNS[h]:
+                probs.append(Problem(rel, "must not be empty", row=line, column=h))
+            arr[idx] = np.nan
+            continue
+        try:
+            v = float(text)
+        except ValueError:
+            if known:
+                probs.append(Problem(rel, f"must be a number (got {text!r})", row=line, column=h))
+            arr[idx] = np.nan
+            continue
+        if not math.isfinite(v):
+            if known:
+                probs.append(Problem(rel, f"must be finite; leave the cell empty where nothing was measured (got {text!r})",
+                                     row=line, column=h))
+            v = np.nan
+        arr[idx] = v
+    return arr
+
+
+def _check_values(rel: str, values: dict, lines: np.ndarray, header_line: int, length_mm: float, probe_fixed: bool) -> list:
+    """Range, order and unit checks of the parsed columns."""
+    probs: list[Problem] = []
     d = values["depth_mm"]
     ok = np.isfinite(d)
     bad = np.flatnonzero(ok & ((d < -length_mm) | (d > length_mm)))
@@ -337,7 +353,9 @@ def _validate_table(root: Path, rel: str, length_mm: float, probe_fixed: bool):
                                  row=int(lines[i + 1]), column="time_s"))
     if np.all(np.isnan(values["tip_deflection_mm"])):
         probs.append(Problem(rel, "has no measured value in any row", column="tip_deflection_mm"))
-    return probs, (values, images, lines)
+    return probs
+
+
 
 
 _FRAME_REF = re.compile(r"^(.*)#(\d+)$")
