@@ -109,7 +109,11 @@ def _fig12(ev: Evaluation, out: Path) -> None:
                               ("ε_v: average max error", "ε_d: average mean error", "error at the final depth")):
         m = np.array([getattr(r, key).mean for r in rows]) * 1e3
         s = np.array([getattr(r, key).std for r in rows]) * 1e3
-        ax.errorbar(D, m, yerr=s, fmt="o-", ms=3, capsize=2)
+        ax.errorbar(D, m, yerr=s, fmt="o-", ms=3, capsize=2, label="lumped model")
+        if key == "max_error":  # the baselines from the same image (needlebend.experiments.baselines)
+            ax.plot(D, [_mm(r.arc_max_error.mean) for r in rows], "s--", ms=3, color="tab:gray", label="circular arc")
+            ax.plot(D, [_mm(r.power_max_error.mean) for r in rows], "^:", ms=3, color="tab:brown", label="power law")
+            ax.legend(fontsize=7)
         for thr in ev.settings.thresholds:
             ax.axhline(thr * 1e3, color="0.6", lw=0.8, ls="--")
         ax.set_ylabel(f"{label} (mm)", fontsize=8)
