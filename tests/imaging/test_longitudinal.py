@@ -325,12 +325,14 @@ def test_fewest_points_over_is_the_smallest_sufficient_set(w, fraction):
 
     score = fraction * float(w.sum())
     k = _fewest_points_over(w, score)
-    top = np.sort(w)[::-1]
+    # running sums of the heaviest weights, added in one order (np.sum's pairwise order can differ
+    # from it in the last bit, and the exact case fraction = 1 sits on that bit)
+    total = np.concatenate([[0.0], np.cumsum(np.sort(w)[::-1])])
     if k <= w.size:
-        assert top[:k].sum() > score
-        assert top[: k - 1].sum() <= score
+        assert total[k] > score
+        assert total[k - 1] <= score
     else:
-        assert k == w.size + 1 and w.sum() <= score
+        assert k == w.size + 1 and total[-1] <= score
 
 
 @pytest.mark.parametrize("ratio, m", [(0.5, 2), (0.2, 2), (0.2, 3), (0.05, 3)])
