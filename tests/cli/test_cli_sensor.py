@@ -119,7 +119,8 @@ def test_error_against_the_recordings_truth_column(files):
     assert out["truth"]["final_error_mm"] == pytest.approx(est[-1] - truth[-1], rel=1e-9, abs=1e-12)
     args = vs_args(files)
     args[1] = p
-    assert "against true_deflection_mm" in ok(args)
+    text = ok(args)
+    assert "column true_deflection_mm" in text and f"{out['truth']['mean_absolute_error_mm']:.3f} mm" in text
     # a recording without one says nothing about it
     bare = files["dir"] / "without_truth.csv"
     syn.to_csv(bare, with_truth=False)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import click
 
-from .common import PLOT_SUFFIXES, Integer, Number, build_needle, emit_json, library, needle_options, output_file, plural
+from .common import PLOT_SUFFIXES, Integer, Number, build_needle, emit_json, library, needle_options, output_file
 
 __all__ = ["register", "virtual_sensor_cmd", "tip_load_cmd"]
 
@@ -210,9 +210,9 @@ def _print_virtual_sensor(run, m, exact, needle, c, s_min, out, plot):
     head.add_row("tip deflection", f"{defl[-1]:.3f} mm at the end, max |δ| {np.abs(defl).max():.3f} mm")
     e = run.truth_error
     if e is not None:
-        head.add_row(f"against {e.column}",
-                     f"mean |error| {e.mean_absolute * 1e3:.3f} mm, max {e.max_absolute * 1e3:.3f} mm, "
-                     f"{e.final * 1e3:+.3f} mm at the end ({e.n_samples} inserted samples)")
+        head.add_row("measured δ", f"column {e.column} ({e.n_samples} inserted samples)")
+        head.add_row("error", f"mean |e| {e.mean_absolute * 1e3:.3f} mm, max {e.max_absolute * 1e3:.3f} mm, "
+                              f"{e.final * 1e3:+.3f} mm at the end")
     if out is not None:
         head.add_row("written", str(out))
     if plot is not None:
@@ -315,7 +315,7 @@ def tip_load_cmd(recordings, thickness_mm, bevel_deg, exit_depth_mm, plateau_mar
             f"{t.transverse_load:.3f}",
         )
     con.print(tab)
-    res = Table(title=f"mean of {plural(summary.n_trials, 'trial')} (Rossa et al. Table I)", show_header=False)
+    res = Table(title=f"mean of {summary.n_trials} (Rossa et al. Table I)", show_header=False)
     res.add_column("", style="bold")
     res.add_column("", justify="right")
     res.add_row("friction b [N/mm]", f"{summary.friction_per_length / 1e3:.4f}")
