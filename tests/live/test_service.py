@@ -257,9 +257,11 @@ def test_killed_service_leaves_a_readable_recording(truth, tmp_path):
             peer.send(depth_msg(truth.depth[j], j).pack() + image_msg(frames(truth.tip_lateral[j]), truth.depth[j], j).pack())
             assert peer.receive("NeedlebendStatus") is not None
         time.sleep(0.3)  # let the recorder write the last entries (flushed, not closed)
+        peer.close()
     finally:
         os.kill(child.pid, signal.SIGKILL)
         child.wait(WAIT)
+        child.stdout.close()
     session = read_session(folder)
     assert len(session.images) == n
     for p in session.images:
@@ -322,6 +324,10 @@ def test_depth_from_string_and_force_gives_virtual_sensor(truth):
         (["serve", "--gauge", "18", "--tip-load-n", "1.4", "--connect", "127.0.0.1:x"], "--connect"),
         (["serve", "--gauge", "18", "--tip-load-n", "1.4", "--connect", "1:2", "--listen", "3"], "together"),
         (["serve", "--gauge", "18", "--tip-load-n", "0"], "non-zero"),
+        (["serve", "--gauge", "18", "--tip-load-n", "600"], "--tip-load-n: must be in [-517.5, 517.5] N"),
+        (["serve", "--gauge", "18", "--tip-load-n", "1e308"], "--tip-load-n"),
+        (["serve", "--gauge", "18", "--tip-load-n", "1.4", "--connect", ""], "--connect"),
+        (["serve", "--gauge", "18", "--tip-load-n", "1.4", "--connect", "127.0.0.1:0"], "--connect: port"),
         (["serve", "--gauge", "18", "--tip-load-n", "1", "--image-device", "X" * 25], "20"),
         (["serve", "--gauge", "18", "--tip-load-n", "1", "--axis-px", "1"], "--axis-px"),
         (["serve", "--gauge", "18", "--tip-load-n", "1", "--probe", "fixed", "--axis-px", "1,2"], "--probe-depth-mm"),

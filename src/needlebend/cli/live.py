@@ -137,6 +137,10 @@ def register(group: click.Group) -> None:
         q = finite("--tip-load-n", tip_load_n)
         if q == 0:
             raise click.UsageError("--tip-load-n must be non-zero (got 0)")
+        try:
+            LumpedModel(needle, n_links).check_tip_load(q)
+        except ValueError as exc:
+            raise click.UsageError("--tip-load-n: " + str(exc).splitlines()[0].replace("tip_load ", "", 1)) from None
         in_range("--k1", k1, *K1_RANGE, "", closed_low=True)
         in_range("--final-depth-mm", final_depth_mm, 0.0, length_mm, "mm")
         in_range("--target-depth-mm", target_depth_mm, 0.0, length_mm, "mm")
@@ -160,7 +164,9 @@ def register(group: click.Group) -> None:
             host, port = _address("--listen", listen)
             source = LinkSpec("server", host, port)
         else:
-            host, port = _address("--connect", connect or "127.0.0.1:18944")
+            host, port = _address("--connect", "127.0.0.1:18944" if connect is None else connect)
+            if port == 0:
+                raise click.UsageError("--connect: port must be in [1, 65535] to connect to (got 0)")
             source = LinkSpec("client", host, port)
         sink = None
         if publish_listen is not None:

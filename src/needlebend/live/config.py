@@ -174,6 +174,7 @@ class LiveConfig:
     def __post_init__(self):
         if not math.isfinite(self.tip_load) or self.tip_load == 0:
             raise ValueError(f"tip_load must be finite and non-zero (got {self.tip_load!r})")
+        self.model.check_tip_load(self.tip_load)  # the model's bound, |Q| <= max_tip_load
         L = self.model.needle.length
         if not 0 < self.final_depth <= L:
             raise ValueError(f"final_depth must be in (0, {L:g}] m, the needle length (got {self.final_depth!r})")
