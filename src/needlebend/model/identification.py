@@ -59,6 +59,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._checks import check_finite, check_in_range, check_positive
+from . import kernel as _kernel
+from . import sweep_kernel as _sk
 from .k0_roots import is_monotone, k0_roots, max_deflection
 from .lumped import K1_RANGE, LumpedModel, Shape
 from .pattern_search import PatternSearchResult, pattern_search
@@ -465,6 +467,14 @@ def _residuals(model, q, obs, k0, k1) -> np.ndarray:
 
 def _family(model, q, depth, defl, k1_bounds):
     """The (k1, k0) pairs that reproduce one observation, k1 on a grid (k1 values no k0 reaches are left out)."""
+    grid = np.linspace(k1_bounds[0], k1_bounds[1], _FAMILY_SIZE)
+    if is_monotone(model, q, depth, float(grid[0])) and _kernel.active(_FAMILY_SIZE * 40 * model.n_links):
+        weights, _ = _flexible_joints(model, [depth])
+        s = np.ascontiguousarray(model.joint_arc_from_tip[: weights.shape[1]])
+        k0s = np.empty(grid.size)
+        _sk.family_k0(weights[0], s, model.joint_stiffness, model.link_length, q, float(defl), float(depth), grid, k0s)
+        found = k0s >= 0.0
+        return grid[found], k0s[found]
     k1s, k0s = [], []
     for k1 in np.linspace(k1_bounds[0], k1_bounds[1], _FAMILY_SIZE):
         roots = k0_roots(model, q, depth, defl, float(k1))[0]
@@ -510,7 +520,10 @@ def _identify_pattern_search(model, q, obs, k1, k1_bounds, started) -> Identific
         scale = [1.0, 0.25]
     else:
         x0, lower, upper, scale = [log_k0], [log_k0 - _LOG10_K0_SPAN], [log_k0 + _LOG10_K0_SPAN], [1.0]
-    ps = pattern_search(cost, x0, lower, upper, scale=scale)
+    if _kernel.active(400 * model.n_links * len(obs)):
+        ps = _pattern_search_compiled(model, q, obs, k1, x0, lower, upper, scale)
+    else:
+        ps = pattern_search(cost, x0, lower, upper, scale=scale)
     k0_hat = 10.0 ** ps.x[0]
     k1_hat = float(ps.x[1]) if k1 is None else k1
     res = _residuals(model, q, obs, k0_hat, k1_hat)
@@ -525,6 +538,36 @@ def _identify_pattern_search(model, q, obs, k1, k1_bounds, started) -> Identific
         ill_conditioned=(k1 is None and len(np.unique(obs[:, 0])) < 2),
         family_k1=family_k1, family_k0=family_k0, k1_given=k1 is not None,
     )
+
+
+_PS_MESSAGES = (
+    "objective reached its target", "change in objective below tolerance", "mesh size below tolerance",
+    "maximum iterations reached", "maximum function evaluations reached",
+)
+
+
+def _flexible_joints(model, depths):
+    """Joint weights of each depth (rows padded with zeros) and the number of flexible joints of each."""
+    evs = [model.depth_evaluator(float(d), 1.0) for d in depths]
+    n_flex = np.array([len(ev.weights) for ev in evs], dtype=np.int64)
+    weights = np.zeros((len(evs), max(1, int(n_flex.max()))))
+    for row, ev in zip(weights, evs):
+        row[: len(ev.weights)] = ev.w_arr
+    return weights, n_flex
+
+
+def _pattern_search_compiled(model, q, obs, k1, x0, lower, upper, scale) -> PatternSearchResult:
+    """:func:`pattern_search` on eq. (14) in the compiled kernel (the same polls; see ``sweep_kernel``)."""
+    weights, n_flex = _flexible_joints(model, obs[:, 0])
+    s = np.ascontiguousarray(model.joint_arc_from_tip[: weights.shape[1]])
+    nvar = len(x0)
+    x_out = np.empty(nvar)
+    f, it, evals, mesh, converged, reason = _sk.pattern_search_eq14(
+        weights, s, n_flex, model.joint_stiffness, model.link_length, q, np.abs(obs[:, 1]),
+        math.nan if k1 is None else float(k1), np.asarray(x0, float), np.asarray(lower, float), np.asarray(upper, float),
+        np.asarray(scale, float), 1.0, 1e-6, 1e-6, 100 * nvar, 2000 * nvar, x_out,
+    )
+    return PatternSearchResult(x_out, float(f), int(it), int(evals), float(mesh), bool(converged), _PS_MESSAGES[reason])
 
 
 def _identify_least_squares(model, q, obs, k1, k1_bounds, started) -> Identification:

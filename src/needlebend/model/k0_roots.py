@@ -32,6 +32,8 @@ import math
 
 import numpy as np
 
+from . import kernel as _kernel
+from . import sweep_kernel as _sk
 from .lumped import LumpedModel
 
 __all__ = ["MONOTONE_LOAD", "is_monotone", "k0_roots", "max_deflection"]
@@ -67,8 +69,13 @@ def k0_roots(model: LumpedModel, tip_load: float, depth: float, deflection: floa
     ``(roots, evaluations, iterations)``; ``roots`` is empty when no k0
     reproduces the observation.
     """
-    raw = model.depth_evaluator(depth, k1).raw
+    ev = model.depth_evaluator(depth, k1)
+    raw = ev.raw
     q, defl = float(tip_load), float(deflection)
+    if is_monotone(model, q, depth, k1) and _kernel.active(40 * len(ev.weights)):
+        u0 = math.log(model.joint_stiffness / depth**k1)
+        k0, evals, iters = _sk.root_k0(ev.w_arr, ev.sp_arr, ev.stiffness, ev.ell, q, defl, u0)
+        return ([k0] if k0 >= 0.0 else []), evals, iters
     counter = [0, 0]
 
     def gap(u):

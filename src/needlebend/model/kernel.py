@@ -19,10 +19,12 @@ import importlib.util
 import os
 import warnings
 
-__all__ = ["jit", "kernel_name", "compiled_available"]
+__all__ = ["jit", "kernel_name", "compiled_available", "active", "load", "WORK_THRESHOLD"]
 
 _ENV = "NEEDLEBEND_KERNEL"
-_state: dict = {"numba": None}  # None: not tried yet; False: unavailable; else the numba module
+#: Joint steps of Python sweeps (~1 s of work) after which loading numba (~0.3–0.6 s) pays for itself.
+WORK_THRESHOLD = 3e6
+_state: dict = {"numba": None, "active": False, "work": 0.0, "forced": None}  # numba: None not tried, False unavailable, or the module
 
 
 def _wanted() -> str:
@@ -52,6 +54,34 @@ def compiled_available() -> bool:
     if _state["numba"] is not None:
         return _state["numba"] is not False
     return _wanted() != "python" and importlib.util.find_spec("numba") is not None
+
+
+def load() -> bool:
+    """Use the compiled kernels from now on (imports numba); False when they are unavailable or disabled."""
+    if not _state["active"] and _numba():
+        _state["active"] = True
+    return _state["active"]
+
+
+def active(work: float = 0.0) -> bool:
+    """Whether the lumped model's compiled kernels run now.
+
+    True once loaded (:func:`load`, or ``NEEDLEBEND_KERNEL=numba``); otherwise
+    ``work`` (joint steps the caller is about to do) is added to a tally and
+    the compiled kernels are loaded when it passes :data:`WORK_THRESHOLD`: a
+    single prediction never pays numba's import, a long identification or a
+    service does after its first second (a ski-rental rule).
+    """
+    if _state["active"]:
+        return True
+    if _state["numba"] is False:
+        return False
+    _state["work"] += work
+    if _state["work"] >= WORK_THRESHOLD:
+        return load()
+    if _state["forced"] is None:
+        _state["forced"] = _wanted() == "numba"
+    return load() if _state["forced"] else False
 
 
 def kernel_name() -> str:
@@ -119,6 +149,22 @@ def jit(fn):
 
     call.py_func = fn
     return call
+
+
+def entry_point(fn, *example):
+    """The compiled entry of the @jit function ``fn`` for the argument types of ``example`` (called once with it).
+
+    Calling the entry directly skips numba's per-call type dispatch (~0.4 µs),
+    which matters for µs-long kernels; the caller must then always pass the
+    same types. Without numba, ``fn`` itself.
+    """
+    fn(*example)
+    source = getattr(fn, "py_func", fn)
+    compiled = source.__globals__.get(source.__name__)
+    overloads = getattr(compiled, "overloads", None)
+    if not overloads or len(compiled.signatures) != 1:
+        return fn
+    return overloads[compiled.signatures[0]].entry_point
 
 
 def numba_errors():

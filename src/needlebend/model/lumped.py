@@ -61,6 +61,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._checks import check_finite, check_in_range, check_nonnegative, check_range_array
+from . import kernel as _kernel
+from . import sweep_kernel as _sk
 from .needle import Needle
 
 __all__ = [
@@ -77,6 +79,7 @@ MAX_TIP_LOAD = 1e3  # largest dimensionless follower tip load |Q|·L²/EI accept
 K1_RANGE = (-10.0, 10.0)  # tissue exponent k1 accepted (the paper's values lie in 1.2 … 3.2)
 N_LINKS_RANGE = (2, 100_000)  # number of rigid links accepted
 _GRID_SNAP = 1e-9  # depths within this many links of a joint are snapped onto it
+_ENTRY: dict = {}  # compiled entry points of the hot kernels (model.kernel.entry_point)
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,6 +134,7 @@ class LumpedModel:
     n_links: int = 50
     scheme: str = "hencky"
     _s: np.ndarray = field(init=False, repr=False, compare=False)
+    _cache: dict = field(init=False, repr=False, compare=False)  # s_k^k1 per k1, evaluators per (depth, k1)
 
     def __post_init__(self):
         lo, hi = N_LINKS_RANGE
@@ -139,6 +143,7 @@ class LumpedModel:
         if self.scheme not in SCHEMES:
             raise ValueError(f"scheme must be one of {list(SCHEMES)} (got {self.scheme!r})")
         object.__setattr__(self, "_s", self.link_length * np.arange(1, self.n_links + 1))
+        object.__setattr__(self, "_cache", {})
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -149,7 +154,10 @@ class LumpedModel:
     @property
     def joint_stiffness(self) -> float:
         """Needle joint stiffness K = EI·n/L, N·m/rad (eq. 9)."""
-        return self.needle.flexural_rigidity / self.link_length
+        k = self._cache.get("joint_stiffness")
+        if k is None:
+            k = self._cache["joint_stiffness"] = self.needle.flexural_rigidity / self.link_length
+        return k
 
     @property
     def joint_arc_from_tip(self) -> np.ndarray:
@@ -200,8 +208,16 @@ class LumpedModel:
         float or ndarray
             Lateral tip position, m, positive along Q; same shape as ``depth``.
         """
-        if np.ndim(depth) == 0:
+        if type(depth) is float or np.ndim(depth) == 0:
+            if _kernel.active(self.n_links):
+                fast = self._fast_scalar(depth, tip_load, k0, k1)
+                if fast is not None:
+                    return fast
             return self.depth_evaluator(depth, k1)(tip_load, k0)
+        if type(depth) is np.ndarray and depth.ndim == 1 and depth.dtype == np.float64 and _kernel.active(self.n_links):
+            fast = self._fast_path(depth, tip_load, k0, k1)
+            if fast is not None:
+                return fast
         x = self._depth_in_links(depth)
         defl = self._tip_path(np.atleast_1d(x), tip_load, k0, k1)[0]
         return defl.reshape(np.shape(depth))
@@ -209,7 +225,10 @@ class LumpedModel:
     @property
     def max_tip_load(self) -> float:
         """Largest |Q| accepted, N: ``MAX_TIP_LOAD``·EI/L² (beyond it the needle would curl up on itself)."""
-        return MAX_TIP_LOAD * self.needle.flexural_rigidity / self.needle.length**2
+        limit = self._cache.get("max_tip_load")
+        if limit is None:
+            limit = self._cache["max_tip_load"] = MAX_TIP_LOAD * self.needle.flexural_rigidity / self.needle.length**2
+        return limit
 
     def check_tip_load(self, tip_load) -> float:
         """``tip_load`` (N) as a float, or ValueError unless |Q| <= :attr:`max_tip_load` (the one place of this rule)."""
@@ -226,9 +245,18 @@ class LumpedModel:
         """A fast scalar function ``(tip_load, k0) -> tip deflection`` at one depth.
 
         Precomputes the joint weights and s_k^k1 of the joints that are
-        flexible at ``depth`` (m), so that each call is one backward sweep over
-        plain floats (a few µs at n = 50): the inner loop of identification.
+        flexible at ``depth`` (m), so that each call is one backward sweep (a
+        compiled one where the work pays for it, else over plain floats, a
+        few µs at n = 50): the inner loop of identification. Evaluators are
+        kept per (depth, k1) on the model (they are immutable).
         """
+        key = (depth, k1)
+        try:
+            ev = self._cache.get(key)
+        except TypeError:  # unhashable input: the checks below say what is wrong
+            ev, key = None, None
+        if ev is not None:
+            return ev
         x = self._scalar_depth_in_links(depth)
         k1 = check_in_range("k1", k1, *K1_RANGE, closed_low=True)
         n_tail = 1 if self.scheme == "paper" else 2
@@ -237,10 +265,67 @@ class LumpedModel:
         while tail and tail[-1] == 0.0:
             tail.pop()
         reach = full + len(tail)
-        return _DepthEvaluator(
-            [1.0] * full + tail, (self._s[:reach] ** k1).tolist(), self.joint_stiffness, self.link_length,
-            self.max_tip_load,
+        weights = np.array([1.0] * full + tail)
+        s_pow = self._s[:reach] ** k1
+        ev = _DepthEvaluator(
+            weights.tolist(), s_pow.tolist(), self.joint_stiffness, self.link_length, self.max_tip_load, weights, s_pow,
         )
+        if key is not None:
+            self._remember(key, ev)
+        return ev
+
+    def _remember(self, key, value) -> None:
+        if len(self._cache) >= 4096:  # a bounded memo: start afresh rather than grow without end
+            self._cache.clear()
+        self._cache[key] = value
+
+    def _s_pow(self, k1: float) -> np.ndarray:
+        """s_k^k1 for every joint, kept per k1."""
+        key = ("s_pow", k1)
+        sp = self._cache.get(key)
+        if sp is None:
+            sp = self._s ** k1
+            self._remember(key, sp)
+        return sp
+
+    def _fast_scalar(self, depth, tip_load, k0, k1):
+        """One tip deflection by the compiled kernel when every input is plainly valid; None to take the checked path."""
+        try:
+            d, q, k0, k1 = float(depth), float(tip_load), float(k0), float(k1)
+        except (TypeError, ValueError):
+            return None
+        cache = self._cache
+        limit = cache.get("max_tip_load") or self.max_tip_load
+        if not (0.0 <= d <= self.needle.length and -limit <= q <= limit and 0.0 <= k0 < math.inf
+                and K1_RANGE[0] <= k1 <= K1_RANGE[1]):
+            return None  # the checked path raises the one-line error
+        x = d / self.link_length
+        r = round(x)
+        if abs(x - r) < _GRID_SNAP:
+            x = float(r)
+        sp = cache.get(("s_pow", k1))
+        if sp is None:
+            sp = self._s_pow(k1)
+        args = (x, self.scheme == "paper", sp, self.joint_stiffness, self.link_length, q, k0)
+        run = _ENTRY.get("tip_at")
+        if run is None:
+            run = _ENTRY["tip_at"] = _kernel.entry_point(_sk.tip_at, *args)
+        return run(*args)
+
+    def _fast_path(self, depth: np.ndarray, tip_load, k0, k1):
+        """Tip deflections at many depths by the compiled kernel when every input is plainly valid, else None."""
+        try:
+            q, k0, k1 = float(tip_load), float(k0), float(k1)
+        except (TypeError, ValueError):
+            return None
+        limit = self.max_tip_load
+        if not (depth.size and 0.0 <= depth.min() and depth.max() <= self.needle.length and -limit <= q <= limit
+                and 0.0 <= k0 < math.inf and K1_RANGE[0] <= k1 <= K1_RANGE[1]):
+            return None  # (NaN fails too) the checked path raises the one-line error
+        lateral, axial = np.empty(depth.size), np.empty(depth.size)
+        _sk.tip_path(depth / self.link_length, self.scheme == "paper", self._s_pow(k1), self.joint_stiffness, k0, q,
+                     self.link_length, lateral, axial)
+        return lateral
 
     def tip_path(self, depths, tip_load: float, k0: float, k1: float) -> tuple[np.ndarray, np.ndarray]:
         """Tip positions (axial from the base, lateral), m, at many depths in one sweep."""
@@ -334,6 +419,16 @@ class LumpedModel:
         c_full = self._compliance(k0, k1)
         if x.size == 0:
             return np.empty(0), np.empty(0)
+        if _kernel.active(n + 4 * x.size):
+            lateral, axial = np.empty(x.size), np.empty(x.size)
+            _sk.tip_path(np.array(x, dtype=float).ravel(), self.scheme == "paper", self._s_pow(float(k1)),
+                         self.joint_stiffness, float(k0), q, ell, lateral, axial)
+            return lateral.reshape(x.shape), axial.reshape(x.shape)
+        return self._tip_path_python(x, q, c_full)
+
+    def _tip_path_python(self, x: np.ndarray, q: float, c_full: np.ndarray):
+        """The reference (numpy) version of :meth:`_tip_path`."""
+        n, ell = self.n_links, self.link_length
         # joints whose weight is 1 at depth x: the shared prefix of the sweep
         n_tail = 1 if self.scheme == "paper" else 2
         full = np.clip(np.floor(x).astype(int) - (n_tail - 1), 0, n)
@@ -381,15 +476,22 @@ def _check_tip_load(tip_load, limit: float) -> float:
     return q
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _DepthEvaluator:
-    """Tip deflection at a fixed depth as a function of (Q, k0): eq. (11)–(12) sweep."""
+    """Tip deflection at a fixed depth as a function of (Q, k0): eq. (11)–(12) sweep.
+
+    ``weights``/``s_pow_k1`` as floats for the Python reference sweep
+    (:meth:`raw_python`), ``w_arr``/``sp_arr`` the same as arrays for the
+    compiled one (:func:`needlebend.model.sweep_kernel.sweep`).
+    """
 
     weights: list
     s_pow_k1: list
     stiffness: float
     ell: float
     max_tip_load: float
+    w_arr: np.ndarray
+    sp_arr: np.ndarray
 
     def __call__(self, tip_load: float, k0: float) -> float:
         q = _check_tip_load(tip_load, self.max_tip_load)
@@ -397,7 +499,13 @@ class _DepthEvaluator:
         return self.raw(q, k0)
 
     def raw(self, q: float, k0: float) -> float:
-        """As ``__call__`` without input checks (for solvers)."""
+        """As ``__call__`` without input checks (for solvers): the compiled sweep where it pays, else the reference."""
+        if _kernel.active(len(self.weights)):
+            return _sk.sweep(self.w_arr, self.sp_arr, self.stiffness, self.ell, q, k0)
+        return self.raw_python(q, k0)
+
+    def raw_python(self, q: float, k0: float) -> float:
+        """The pure-Python backward sweep: the reference the compiled kernel is tested against."""
         psi = arm = side = 0.0
         ell, stiff = self.ell, self.stiffness
         cos, sin = math.cos, math.sin
