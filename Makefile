@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	@echo "make: installed; run the commands as $(BIN)/needlebend ..., or 'source $(BIN)/activate' once, then needlebend ..."
 
 test: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n auto
 
 demo: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/needlebend demo --plot out/demo.png --force

@@ -5,8 +5,13 @@ nonlinear solve of the full joint system (MINPACK hybrid,
 ``solve_equilibrium_generic``) and k0 is found by a scalar root search around
 it. Both run here, in the same process, on the same inputs.
 
+The compiled kernels are loaded first (:func:`needlebend.model.kernel.load`;
+``NEEDLEBEND_KERNEL=python`` measures the pure-Python reference instead).
+
 Run: ``make bench`` or ``.venv/bin/python benchmarks/lumped.py [--quick]``.
-Prints medians over repeats; the figures depend on the machine (printed first).
+Prints medians over repeats (wall time, and CPU time beside it: the machine may
+be shared) and writes them to ``benchmarks/results.json``; the figures depend
+on the machine (printed first).
 """
 
 from __future__ import annotations
@@ -19,9 +24,11 @@ import numpy as np
 from scipy import optimize
 
 import needlebend as nb
+from needlebend.model import kernel
+from needlebend.model.identification import pattern_search
 from needlebend.model.lumped import shape_from_joint_angles, solve_equilibrium_generic
 
-from _bench import machine, median_time  # noqa: E402 (benchmarks/ is on sys.path)
+from _bench import cpu_median_time, machine, median_time, write_results  # noqa: E402 (benchmarks/ is on sys.path)
 
 Q, K0, K1 = 1.47, 1500.0, 1.5
 DEPTH = 0.14
@@ -53,7 +60,7 @@ def naive_pattern_search(model, depth, observed):
     # same search as identify(method="pattern-search") but with k1 fixed at its start so that
     # the baseline stays affordable; the comparison below is per evaluation as well as total
     start = math.log10(model.joint_stiffness / depth**1.5)
-    return nb.identification.pattern_search(cost, [start], [start - 12], [start + 12])
+    return pattern_search(cost, [start], [start - 12], [start + 12])
 
 
 def main(argv=None) -> int:
@@ -62,48 +69,51 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     r_fast, r_slow = (20, 3) if args.quick else (200, 7)
 
+    kernel.load()
     needle = nb.PAPER_NEEDLE
     model = nb.LumpedModel(needle, 50, "hencky")
     observed = model.tip_deflection(OBS_DEPTH, Q, K0, K1)
     path_depths = np.arange(0, 141) / 1e3
+    model.tip_deflection(path_depths, Q, K0, K1)  # compile (or load from the on-disk cache) before timing
+    nb.identify(model, Q, [(OBS_DEPTH, observed)])
 
     print(f"machine: {machine()}")
+    print(f"kernel: {kernel.kernel_name()}")
     print(f"needle: the paper's 18 G, L = 200 mm, n = 50, scheme hencky; Q = {Q} N, k0 = {K0}, k1 = {K1}\n")
-    rows = []
-
-    t = median_time(lambda: model.tip_deflection(DEPTH, Q, K0, K1), r_fast, 50)
-    tn = median_time(lambda: naive_deflection(model, DEPTH, K0), r_slow)
-    rows.append(("one tip deflection at 140 mm", t, tn, None))
-
-    t = median_time(lambda: model.tip_deflection(path_depths, Q, K0, K1), r_fast, 10)
-    tn = median_time(lambda: [naive_deflection(model, d, K0) for d in path_depths[1:]], max(3, r_slow // 2))
-    rows.append(("tip path 0–140 mm, 1 mm steps", t, tn, 0.5e-3))
-
-    t = median_time(lambda: nb.identify(model, Q, [(OBS_DEPTH, observed)], k1=K1), r_fast, 10)
-    tn = median_time(lambda: naive_identify(model, OBS_DEPTH, observed), max(3, r_slow // 2))
-    rows.append(("identify from 1 observation (k1 given)", t, tn, 0.2e-3))
-
-    t = median_time(lambda: nb.identify(model, Q, [(OBS_DEPTH, observed)], method="pattern-search"), max(5, r_fast // 10))
-    t1 = median_time(lambda: nb.identify(model, Q, [(OBS_DEPTH, observed)], k1=K1, method="pattern-search"), max(5, r_fast // 10))
-    tn = median_time(lambda: naive_pattern_search(model, OBS_DEPTH, observed), 3)
-    rows.append(("pattern search (k0, k1) + family", t, None, None))
-    rows.append(("pattern search (k0 alone)", t1, tn, None))
-
-    print(f"{'task':42s} {'needlebend':>12s} {'naive':>12s} {'speed-up':>9s}  target")
-    ok = True
-    for name, t, tn, target in rows:
+    m1000 = nb.LumpedModel(needle, 1000, "hencky")
+    tasks = [  # name, needlebend call, naive baseline or None, batch size, target s, target speed-up
+        ("one tip deflection at 140 mm (n = 50)", lambda: model.tip_deflection(DEPTH, Q, K0, K1),
+         lambda: naive_deflection(model, DEPTH, K0), 50, 2e-6, None),
+        ("one tip deflection at 140 mm (n = 1000)", lambda: m1000.tip_deflection(DEPTH, Q, K0 * 20, K1), None, 10,
+         20e-6, None),
+        ("tip path 0–140 mm, 1 mm steps", lambda: model.tip_deflection(path_depths, Q, K0, K1),
+         lambda: [naive_deflection(model, d, K0) for d in path_depths[1:]], 10, 20e-6, None),
+        ("identify from 1 observation (k1 given)", lambda: nb.identify(model, Q, [(OBS_DEPTH, observed)], k1=K1),
+         lambda: naive_identify(model, OBS_DEPTH, observed), 10, 30e-6, 250),
+        ("pattern search (k0, k1) + family", lambda: nb.identify(model, Q, [(OBS_DEPTH, observed)],
+                                                               method="pattern-search"), None, 1, 1e-3, None),
+        ("pattern search (k0 alone)", lambda: nb.identify(model, Q, [(OBS_DEPTH, observed)], k1=K1,
+                                                          method="pattern-search"),
+         lambda: naive_pattern_search(model, OBS_DEPTH, observed), 1, None, None),
+    ]
+    print(f"{'task':42s} {'needlebend':>12s} {'(cpu)':>10s} {'naive':>12s} {'speed-up':>9s}  target")
+    ok, rows = True, []
+    for name, fast, slow, number, target, ratio in tasks:
+        t = median_time(fast, r_fast if number > 1 else max(5, r_fast // 10), number)
+        tc = cpu_median_time(fast, r_fast if number > 1 else max(5, r_fast // 10), number)
+        tn = median_time(slow, max(3, r_slow // 2)) if slow else None
+        verdict = []
+        if target is not None:
+            verdict.append(f"≤ {target * 1e6:g} µs {'met' if t <= target else 'MISSED'}")
+            ok &= t <= target
+        if ratio is not None:
+            verdict.append(f"≥ {ratio}× {'met' if tn / t >= ratio else 'MISSED'}")
+            ok &= tn / t >= ratio
         speed = f"{tn / t:8.0f}×" if tn else " " * 9
         naive = f"{tn * 1e3:9.2f} ms" if tn else " " * 12
-        verdict = ""
-        if target is not None:
-            passed = t <= target
-            ok &= passed
-            verdict = f"≤ {target * 1e3:g} ms {'met' if passed else 'MISSED'}"
-        if name.startswith("identify"):
-            passed = tn / t >= 100
-            ok &= passed
-            verdict += f"; ≥ 100× {'met' if passed else 'MISSED'}"
-        print(f"{name:42s} {t * 1e3:9.4f} ms {naive} {speed}  {verdict}")
+        print(f"{name:42s} {t * 1e6:9.2f} µs {tc * 1e6:7.2f} µs {naive} {speed}  {'; '.join(verdict)}")
+        rows.append({"task": name, "median_wall_s": t, "median_cpu_s": tc, "naive_median_wall_s": tn,
+                     "speed_up": tn / t if tn else None, "target_s": target, "target_speed_up": ratio})
 
     print("\nscaling of one evaluation (tip deflection at 140 mm) with n:")
     base = None
@@ -111,8 +121,11 @@ def main(argv=None) -> int:
         m = nb.LumpedModel(needle, n, "hencky")
         t = median_time(lambda: m.tip_deflection(DEPTH, Q, K0 * n / 50, K1), r_fast // 2, 10)
         base = base or t / n
-        print(f"  n = {n:5d}: {t * 1e6:9.1f} µs   ({t / n * 1e9:6.1f} ns per link, ×{t / n / base:4.2f} of n = 50)")
-    print("\nall targets met" if ok else "\nSOME TARGETS MISSED")
+        print(f"  n = {n:5d}: {t * 1e6:9.2f} µs   ({t / n * 1e9:6.1f} ns per link, ×{t / n / base:4.2f} of n = 50)")
+        rows.append({"task": f"one tip deflection at 140 mm, n = {n}", "median_wall_s": t})
+    path = write_results("lumped", [dict(r, kernel=kernel.kernel_name()) for r in rows])
+    print(f"\nfigures written to {path}")
+    print("all targets met" if ok else "SOME TARGETS MISSED")
     return 0
 
 

@@ -197,7 +197,7 @@ def _print_virtual_sensor(run, m, exact, needle, c, s_min, out, plot):
     head.add_row("samples", f"{len(rec)} at {rec.sample_rate:.4g} Hz, depth {rec.depth.min() * 1e3:.4g} to {rec.depth.max() * 1e3:.4g} mm")
     head.add_row(
         "tare",
-        "none" if tare_info is None
+        "none" if tare_info is None else tare_info.note if tare_info.note
         else f"{tare_info.force:.4g} N, {tare_info.moment:.4g} N·m (mean of {tare_info.n_samples} pre-contact samples)",
     )
     smoothing = "none" if run.window is None else f"Savitzky–Golay, window {run.window}, order {run.order}"
@@ -295,7 +295,7 @@ def tip_load_cmd(recordings, thickness_mm, bevel_deg, exit_depth_mm, plateau_mar
                     "plateau_force_n": t.plateau_force,
                     "axial_force_n": t.axial_force,
                     "transverse_load_n": t.transverse_load,
-                    "tare_n": None if tr is None else tr.force,
+                    "tare_n": None if tr is None or not tr.n_samples else tr.force,
                 }
                 for t, tr in zip(summary.trials, tares)
             ],
@@ -315,6 +315,9 @@ def tip_load_cmd(recordings, thickness_mm, bevel_deg, exit_depth_mm, plateau_mar
             f"{t.transverse_load:.3f}",
         )
     con.print(tab)
+    for path, tr in zip(recordings, tares):
+        if tr is not None and tr.note:
+            con.print(f"note: {Path(path).name}: {tr.note}")
     res = Table(title=f"mean of {summary.n_trials} (Rossa et al. Table I)", show_header=False)
     res.add_column("", style="bold")
     res.add_column("", justify="right")

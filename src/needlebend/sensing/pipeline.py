@@ -31,7 +31,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .._checks import check_nonnegative, check_positive
-from .recordings import AxialForceRecording, ForceTorqueRecording, Tare, remove_tare, smooth
+from .recordings import AxialForceRecording, ForceTorqueRecording, Tare, remove_tare, smooth, tare_skip_note
 from .virtual_sensor import VirtualSensorResult, estimate_tip_deflection
 
 __all__ = [
@@ -72,14 +72,22 @@ def default_smoothing_window(sample_rate: float, n_samples: int, order: int = SM
 
 
 def tare_auto(recording, tare: bool | None):
-    """Tare by the rule of the commands: ``True`` always, ``False`` never, ``None`` if there are pre-contact samples.
+    """Tare by the rule of the commands: ``True`` always, ``False`` never, ``None`` if there are enough pre-contact samples.
+
+    With ``None``, a recording with fewer than ``MIN_TARE_SAMPLES`` samples
+    strictly before contact is not tared: the returned Tare has
+    ``n_samples=0`` and a ``note`` saying why.
 
     Returns
     -------
     (recording, Tare or None)
     """
-    if tare is False or (tare is None and not np.any(recording.depth <= 0)):
+    if tare is False:
         return recording, None
+    if tare is None:  # auto: too few samples strictly before contact -> no tare, and a note saying so
+        note = tare_skip_note(recording)
+        if note is not None:
+            return recording, Tare(0.0, 0.0, 0, note)
     return remove_tare(recording)
 
 

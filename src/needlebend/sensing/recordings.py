@@ -59,8 +59,10 @@ told to protect (the CLI protects its inputs). Recordings are frozen;
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -78,6 +80,8 @@ __all__ = [
     "read_axial_force_csv",
     "read_force_torque_csv",
     "remove_tare",
+    "tare_skip_note",
+    "MIN_TARE_SAMPLES",
     "savgol",
     "smooth",
     "write_csv",
@@ -171,12 +175,15 @@ class Tare:
     moment : float
         N·m (0 for axial recordings).
     n_samples : int
-        Number of samples averaged.
+        Number of samples averaged (0: no tare was removed, see ``note``).
+    note : str
+        Why the tare was skipped, when it was (too few samples before contact).
     """
 
     force: float
     moment: float
     n_samples: int
+    note: str = ""
 
 
 # ---------------------------------------------------------------------- parsing
@@ -235,17 +242,95 @@ def _normalise_mapping(columns, canonical):
     return mapping
 
 
-def _read_table(path) -> tuple[str, list[str], list[list[str]], list[int]]:
-    """Header, data rows and their spreadsheet row numbers."""
+class _Table:
+    """A CSV file's data: the header, the cells (strings, or floats from the fast path) and their row numbers."""
+
+    def __init__(self, name: str, header: list[str], cells, lines):
+        self.name, self.header, self.cells, self.lines = name, header, cells, lines
+
+    def __len__(self) -> int:
+        return len(self.cells)
+
+    def strings(self, j: int) -> list[str]:
+        if isinstance(self.cells, np.ndarray):
+            return [repr(float(v)) for v in self.cells[:, j]]
+        return [r[j] for r in self.cells]
+
+    def numbers(self, j: int, label: str) -> np.ndarray:
+        """Column j as floats, or a one-line error naming ``label`` and the row."""
+        if isinstance(self.cells, np.ndarray):
+            return self.cells[:, j].copy()
+        cells = self.strings(j)
+        try:
+            return np.array(cells, dtype=float)
+        except ValueError:
+            for cell, line in zip(cells, self.lines):
+                try:
+                    float(cell)
+                except ValueError:
+                    raise ValueError(f"{label} at row {line} must be a number (got {cell.strip()!r})") from None
+            raise  # pragma: no cover
+
+
+def _read_table(path) -> _Table:
+    """Header, data rows and their spreadsheet row numbers.
+
+    A file without quoting, comments or blank rows after the header is read
+    by :func:`numpy.loadtxt` (about a second for 10⁶ rows); anything else, or
+    a file that path refuses, by the :mod:`csv` reader, which gives the
+    precise error (the file and the row).
+    """
     p = Path(path)
     name = str(p)
     if not p.is_file():
         raise ValueError(f"recording must be an existing file (got {name!r})")
-    with open(p, newline="", encoding="utf-8-sig") as fh:
-        reader = csv.reader(fh)
-        header = None
-        rows: list[list[str]] = []
-        lines: list[int] = []
+    try:
+        with open(p, newline="", encoding="utf-8-sig") as fh:
+            text = fh.read()
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{name} must be UTF-8 text (got {exc.reason} at byte {exc.start})") from None
+    fast = _fast_table(name, text)
+    return fast if fast is not None else _csv_table(name, text)
+
+
+def _fast_table(name: str, text: str):
+    """The :func:`numpy.loadtxt` path of :func:`_read_table`; None when the file needs the csv reader."""
+    pos, line_no = 0, 0
+    while True:  # the header: the first line that is neither blank nor a comment
+        end = text.find("\n", pos)
+        line = text[pos:] if end < 0 else text[pos:end]
+        line_no += 1
+        if line.strip(" \t\r,") and not line.lstrip().startswith("#"):
+            break
+        if end < 0:
+            return None
+        pos = end + 1
+    if '"' in line or end < 0:
+        return None
+    body = text[end + 1:].replace("\r\n", "\n").rstrip("\n")
+    if not body.strip() or '"' in body or "\n\n" in body:
+        return None
+    header = [h.strip() for h in line.rstrip("\r").split(",")]
+    if len(set(header)) != len(header):
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cells = np.loadtxt(io.StringIO(body), delimiter=",", dtype=float, ndmin=2, comments=None)
+    except (ValueError, IndexError):
+        return None
+    if cells.shape != (body.count("\n") + 1, len(header)):  # every line one row: the row numbers hold
+        return None
+    return _Table(name, header, cells, np.arange(line_no + 1, line_no + 1 + cells.shape[0]))
+
+
+def _csv_table(name: str, text: str) -> _Table:
+    """The :mod:`csv` path of :func:`_read_table`: every row checked, errors naming the file and row."""
+    reader = csv.reader(io.StringIO(text))
+    header = None
+    rows: list[list[str]] = []
+    lines: list[int] = []
+    try:
         for rec in reader:
             if not rec or all(not cell.strip() for cell in rec):
                 continue
@@ -256,6 +341,8 @@ def _read_table(path) -> tuple[str, list[str], list[list[str]], list[int]]:
                 continue
             rows.append(rec)
             lines.append(reader.line_num)
+    except csv.Error as exc:  # e.g. a cell beyond the csv module's field size limit
+        raise ValueError(f"{name} row {reader.line_num} must be a valid CSV row (got {exc})") from None
     if header is None:
         raise ValueError(f"{name} must have a header line (got an empty file)")
     seen = set()
@@ -267,32 +354,26 @@ def _read_table(path) -> tuple[str, list[str], list[list[str]], list[int]]:
     for rec, line in zip(rows, lines):
         if len(rec) != width:
             raise ValueError(f"{name} row {line} must have {width} fields like the header (got {len(rec)})")
-    return name, header, rows, lines
+    return _Table(name, header, rows, lines)
 
 
-def _column(name, header, rows, lines, canonical, file_col, scale, required=True):
+def _column(table: _Table, canonical, file_col, scale, required=True):
+    header, lines = table.header, table.lines
     if file_col not in header:
         if not required:
             return None
         mapped = f" (mapped from {canonical})" if file_col != canonical else ""
         raise ValueError(
-            f"column {file_col}{mapped} must be in the header of {name} (got {', '.join(header) or 'nothing'})"
+            f"column {file_col}{mapped} must be in the header of {table.name} (got {', '.join(header) or 'nothing'})"
         )
     j = header.index(file_col)
-    cells = [r[j] for r in rows]
-    try:
-        values = np.array(cells, dtype=float)
-    except ValueError:
-        for cell, line in zip(cells, lines):
-            try:
-                float(cell)
-            except ValueError:
-                raise ValueError(f"{file_col} at row {line} must be a number (got {cell.strip()!r})") from None
-        raise  # pragma: no cover
+    values = table.numbers(j, file_col)
     bad = ~np.isfinite(values)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{file_col} at row {lines[i]} must be a finite number (got {cells[i].strip()!r})")
+        raise ValueError(
+            f"{file_col} at row {lines[i]} must be a finite number (got {table.strings(j)[i].strip()!r})"
+        )
     return values * scale
 
 
@@ -365,12 +446,13 @@ def read_force_torque_csv(
         One line naming the column and row; see the module docstring.
     """
     mapping = _normalise_mapping(columns, FORCE_TORQUE_COLUMNS)
-    name, header, rows, lines = _read_table(path)
-    if not rows:
+    table = _read_table(path)
+    name, header, lines = table.name, table.header, table.lines
+    if not len(table):
         raise ValueError(f"{name} must have at least 2 data rows (got 0)")
-    vals = {k: _column(name, header, rows, lines, k, *mapping[k]) for k in FORCE_TORQUE_COLUMNS}
-    if len(rows) < 2:
-        raise ValueError(f"{name} must have at least 2 data rows (got {len(rows)})")
+    vals = {k: _column(table, k, *mapping[k]) for k in FORCE_TORQUE_COLUMNS}
+    if len(table) < 2:
+        raise ValueError(f"{name} must have at least 2 data rows (got {len(table)})")
     lab = {k: mapping[k][0] for k in FORCE_TORQUE_COLUMNS}
     _check_time(lab["time_s"], vals["time_s"], lines, max_rate_ratio)
     _check_bound(lab["depth_mm"], "mm", vals["depth_mm"], lines, max_depth_mm, "is the column in mm?")
@@ -381,14 +463,13 @@ def read_force_torque_csv(
     )
     used = {v[0] for v in mapping.values()}
     extra = {}
-    for h in header:
+    for j, h in enumerate(header):
         if h in used:
             continue
         try:
-            arr = np.array([r[header.index(h)] for r in rows], dtype=float)
+            extra[h] = table.numbers(j, h)
         except ValueError:
             continue  # non-numeric extra columns are not kept
-        extra[h] = arr
     return ForceTorqueRecording(
         time=vals["time_s"],
         depth=vals["depth_mm"] / 1e3,
@@ -425,13 +506,14 @@ def read_axial_force_csv(
         In SI units (depth in m).
     """
     mapping = _normalise_mapping(columns, AXIAL_COLUMNS)
-    name, header, rows, lines = _read_table(path)
-    depth = _column(name, header, rows, lines, "depth_mm", *mapping["depth_mm"])
-    force = _column(name, header, rows, lines, "axial_force_n", *mapping["axial_force_n"])
+    table = _read_table(path)
+    name, lines = table.name, table.lines
+    depth = _column(table, "depth_mm", *mapping["depth_mm"])
+    force = _column(table, "axial_force_n", *mapping["axial_force_n"])
     time_required = bool(columns and "time_s" in columns)
-    time = _column(name, header, rows, lines, "time_s", *mapping["time_s"], required=time_required)
-    if len(rows) < 2:
-        raise ValueError(f"{name} must have at least 2 data rows (got {len(rows)})")
+    time = _column(table, "time_s", *mapping["time_s"], required=time_required)
+    if len(table) < 2:
+        raise ValueError(f"{name} must have at least 2 data rows (got {len(table)})")
     if time is not None:
         _check_time(mapping["time_s"][0], time, lines, max_rate_ratio)
     _check_bound(mapping["depth_mm"][0], "mm", depth, lines, max_depth_mm, "is the column in mm?")
@@ -442,14 +524,39 @@ def read_axial_force_csv(
 
 
 # ---------------------------------------------------------------------- processing
+_FFT_WINDOW = 255  # Savitzky–Golay windows longer than this many samples are applied by FFT convolution
+#: Fewest samples strictly before contact that make a tare (else it is skipped, with a note).
+MIN_TARE_SAMPLES = 5
+
+
+def tare_skip_note(recording, *, contact_depth: float = 0.0) -> str | None:
+    """Why ``recording`` cannot be tared (a one-line note), or None when it can.
+
+    A tare is the mean of the samples strictly before tissue contact (depth <
+    ``contact_depth``, m); fewer than :data:`MIN_TARE_SAMPLES` of them are
+    not a bias estimate (a recording that starts at depth 0 is already in
+    contact: its first sample carries tissue force).
+    """
+    cd = float(contact_depth)
+    if not math.isfinite(cd):
+        raise ValueError(f"contact_depth must be finite (got {contact_depth!r})")
+    n = int(np.count_nonzero(recording.depth < cd))
+    if n >= MIN_TARE_SAMPLES:
+        return None
+    return (
+        f"tare skipped: {n} sample{'' if n == 1 else 's'} before tissue contact (depth_mm < {cd * 1e3:g}), "
+        f"at least {MIN_TARE_SAMPLES} needed"
+    )
+
+
 def remove_tare(recording, *, contact_depth: float = 0.0):
-    """Subtract the sensor bias, the mean over the samples before tissue contact.
+    """Subtract the sensor bias, the mean over the samples strictly before tissue contact.
 
     Parameters
     ----------
     recording : ForceTorqueRecording or AxialForceRecording
     contact_depth : float, optional
-        Samples with depth <= this (m) are before contact.
+        Samples with depth < this (m) are before contact.
 
     Returns
     -------
@@ -459,17 +566,15 @@ def remove_tare(recording, *, contact_depth: float = 0.0):
     Raises
     ------
     ValueError
-        If no sample lies before contact.
+        If fewer than :data:`MIN_TARE_SAMPLES` samples lie before contact.
     """
-    cd = float(contact_depth)
-    if not math.isfinite(cd):
-        raise ValueError(f"contact_depth must be finite (got {contact_depth!r})")
-    pre = recording.depth <= cd
+    tare_skip_note(recording, contact_depth=contact_depth)  # checks contact_depth
+    pre = recording.depth < float(contact_depth)
     n = int(pre.sum())
-    if n == 0:
+    if n < MIN_TARE_SAMPLES:
         raise ValueError(
-            f"recording must have samples before tissue contact (depth_mm <= {cd * 1e3:g}) for tare "
-            f"(got a first depth of {recording.depth[0] * 1e3:g} mm in {recording.source or 'the recording'})"
+            f"recording must have at least {MIN_TARE_SAMPLES} samples before tissue contact "
+            f"(depth_mm < {float(contact_depth) * 1e3:g}) for a tare (got {n} in {recording.source or 'the recording'})"
         )
     f0 = float(recording.force[pre].mean())
     if isinstance(recording, ForceTorqueRecording):
@@ -478,11 +583,14 @@ def remove_tare(recording, *, contact_depth: float = 0.0):
     return replace(recording, force=recording.force - f0), Tare(f0, 0.0, n)
 
 
-def savgol(values, window: int, order: int = 2) -> np.ndarray:
-    """Savitzky–Golay smoothing (:func:`scipy.signal.savgol_filter`, ``mode="interp"``).
+def savgol(values, window: int, order: int = 2, *, deriv: int = 0) -> np.ndarray:
+    """Savitzky–Golay smoothing (as :func:`scipy.signal.savgol_filter` with ``mode="interp"``).
 
     Lehmann et al. smooths its deflection data with a Savitzky–Golay filter of
-    order 2.
+    order 2. Windows longer than :data:`_FFT_WINDOW` samples are applied by an
+    FFT convolution (overlap-add) with the same coefficients and the same
+    polynomial fits at the two ends, O(n log w) instead of O(n·w): a 16 000-
+    sample window over 10⁶ samples takes a tenth of a second, not minutes.
 
     Parameters
     ----------
@@ -491,6 +599,8 @@ def savgol(values, window: int, order: int = 2) -> np.ndarray:
         Window length in samples: odd, > order, <= number of samples.
     order : int, optional
         Polynomial order, >= 0.
+    deriv : int, optional
+        Order of the derivative (per sample), 0 … order.
 
     Returns
     -------
@@ -509,7 +619,19 @@ def savgol(values, window: int, order: int = 2) -> np.ndarray:
         raise ValueError(
             f"smoothing window must be an odd integer > order {order} and <= the {x.size} samples (got {window!r})"
         )
-    return savgol_filter(x, int(window), int(order), mode="interp")
+    window, order = int(window), int(order)
+    if window <= _FFT_WINDOW:
+        return savgol_filter(x, window, order, deriv=deriv, mode="interp")
+    from scipy.signal import oaconvolve, savgol_coeffs
+
+    out = oaconvolve(x, savgol_coeffs(window, order, deriv=deriv), mode="same")
+    half = window // 2
+    t = np.arange(window, dtype=float)
+    for sl, at in ((slice(0, window), slice(0, half)), (slice(x.size - window, x.size), slice(window - half, window))):
+        poly = np.polynomial.Polynomial.fit(t, x[sl], order, domain=[0, window - 1], window=[0, window - 1])
+        edge = poly.deriv(deriv) if deriv else poly
+        out[sl][at] = edge(t[at])
+    return out
 
 
 def smooth(recording, window: int, order: int = 2):

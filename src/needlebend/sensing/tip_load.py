@@ -59,7 +59,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from .._checks import check_positive
 from .recordings import AxialForceRecording, savgol
@@ -183,7 +182,7 @@ def _detect_fall(d, f, d1) -> _Fall:
     # locate the fall with a wide window (about a bevel length), then measure
     # it on a lighter smoothing
     wide = _window(d, max(0.05 * d1, _LOCATE_WINDOW))
-    slope = savgol_filter(f, wide, 2, deriv=1, mode="interp")  # per sample: steady depth step
+    slope = savgol(f, wide, 2, deriv=1)  # per sample: steady depth step
     i_fall = int(inside[np.argmin(slope[inside])])
     win = _window(d, 0.05 * d1)
     fs = savgol(f, win, min(2, win - 1))
@@ -377,6 +376,11 @@ def identify_trial(
     if not 0 <= lo < hi <= 1:
         raise ValueError(f"cutting_window must be 0 <= lo < hi <= 1 (got {cutting_window!r})")
     d, f = _stroke(depth, force)
+    if not d1 < d.max():  # the tip must leave the sample inside the recording, with a plateau after it
+        raise ValueError(
+            f"thickness must be in (0, {d.max() * 1e3:g}) mm, less than the recording's deepest insertion "
+            f"(got {d1 * 1e3:g} mm{' in ' + source if source else ''})"
+        )
     in_tissue = f[d > 0]
     if in_tissue.size and float(np.median(in_tissue)) <= 0:
         raise ValueError(

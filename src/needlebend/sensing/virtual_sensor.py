@@ -124,9 +124,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._checks import check_nonnegative, check_positive
+from .._checks import check_in_range, check_nonnegative, check_positive
 
 __all__ = [
+    "MAX_SENSOR_OFFSET",
     "FLAG_ILL_CONDITIONED",
     "FLAG_NOT_INSERTED",
     "LOAD_SHAPES",
@@ -141,6 +142,9 @@ __all__ = [
     "point_load_tip_deflection",
     "tissue_loads",
 ]
+
+#: Largest sensor offset c accepted, m: the sensor origin sits on the needle holder, within a metre of the base.
+MAX_SENSOR_OFFSET = 1.0
 
 #: Flag bit: the tip is not in tissue (l_in <= 0); loads and deflection are 0.
 FLAG_NOT_INSERTED = 1
@@ -391,7 +395,7 @@ def _inserted(inserted_length, L: float) -> np.ndarray:
 def _common(force, moment, inserted_length, model, needle_length, sensor_offset, min_inserted_length):
     m = _model(model)
     L = check_positive("needle_length", needle_length, "m")
-    c = check_nonnegative("sensor_offset", sensor_offset, "m")
+    c = check_in_range("sensor_offset", sensor_offset, 0.0, MAX_SENSOR_OFFSET, "m", closed_low=True)
     s_min = check_positive("min_inserted_length", min_inserted_length, "m")
     f = _finite_array("force", force)
     mo = _finite_array("moment", moment)
@@ -614,7 +618,7 @@ def base_reaction(load_1, load_2, inserted_length, *, model, needle_length: floa
     """
     m = _model(model)
     L = check_positive("needle_length", needle_length, "m")
-    c = check_nonnegative("sensor_offset", sensor_offset, "m")
+    c = check_in_range("sensor_offset", sensor_offset, 0.0, MAX_SENSOR_OFFSET, "m", closed_low=True)
     f1 = _finite_array("load_1", load_1)
     f2 = _finite_array("load_2", load_2)
     s = _inserted(inserted_length, L)
