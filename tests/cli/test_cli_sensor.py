@@ -78,7 +78,7 @@ def test_json_matches_library(files):
     np.testing.assert_allclose(out["tip_deflection_mm"], expect.tip_deflection * 1e3, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(out["load_1_n"], expect.load_1, rtol=1e-12, atol=1e-12)
     assert len(out["time_s"]) == len(out["depth_mm"]) == len(rec)
-    assert out["tare"]["samples"] == int(np.sum(rec.depth <= 0))
+    assert out["tare"]["samples"] == int(np.sum(rec.depth < 0))  # strictly before contact
     assert out["tare"]["force_n"] == pytest.approx(0.01, abs=2e-3)
     assert out["flag_counts"]["not_inserted"] == int(np.sum(rec.depth <= 0))
     assert out["needle"]["flexural_rigidity_nm2"] == pytest.approx(ei)
@@ -273,7 +273,7 @@ def test_missing_recording_and_forced_tare(files):
     p = files["dir"] / "inside.csv"
     p.write_text(HEAD + "0,1,0,0\n0.001,2,0,0\n0.002,3,0,0\n")
     args[1] = p
-    assert "recording must have samples before tissue contact (depth_mm <= 0) for tare" in fail([*args, "--tare"])
+    assert "recording must have at least 5 samples before tissue contact (depth_mm < 0) for a tare" in fail([*args, "--tare"])
     out = json.loads(ok([*args, "--json"]))  # auto tare: none possible, none done
     assert out["tare"] is None
 

@@ -129,7 +129,7 @@ def test_readers_never_modify_the_input(tmp_path):
     p = write(tmp_path, GOOD)
     before = (hashlib.sha256(p.read_bytes()).hexdigest(), os.stat(p).st_mtime_ns)
     rec = rc.read_force_torque_csv(p)
-    rc.smooth(rc.remove_tare(rec)[0], 3, 1)
+    rc.smooth(rc.remove_tare(rec, contact_depth=0.01)[0], 3, 1)
     assert (hashlib.sha256(p.read_bytes()).hexdigest(), os.stat(p).st_mtime_ns) == before
 
 
@@ -169,7 +169,7 @@ def test_tare_removes_the_pre_contact_bias():
     syn = synthetic_recording(force_noise=0.0, moment_noise=0.0, force_bias=0.03, moment_bias=-0.004)
     rec, tare = rc.remove_tare(syn.as_recording())
     assert tare.force == pytest.approx(0.03) and tare.moment == pytest.approx(-0.004)
-    assert tare.n_samples == int(np.sum(syn.depth <= 0))
+    assert tare.n_samples == int(np.sum(syn.depth < 0))  # strictly before contact
     np.testing.assert_allclose(rec.force, syn.true_force, atol=1e-12)
     np.testing.assert_allclose(rec.moment, syn.true_moment, atol=1e-12)
     assert syn.force[0] == pytest.approx(0.03)  # the input is untouched
@@ -177,10 +177,11 @@ def test_tare_removes_the_pre_contact_bias():
 
 def test_tare_needs_pre_contact_samples(tmp_path):
     rec = rc.read_force_torque_csv(write(tmp_path, "time_s,depth_mm,force_y_n,moment_x_nm\n0,1,0,0\n0.001,2,0,0\n"))
-    with pytest.raises(ValueError, match=r"recording must have samples before tissue contact \(depth_mm <= 0\) for tare \(got a first depth of 1 mm"):
+    with pytest.raises(ValueError, match=r"recording must have at least 5 samples before tissue contact \(depth_mm < 0\) for a tare \(got 0 in"):
         rc.remove_tare(rec)
-    rec2, t = rc.remove_tare(rec, contact_depth=1.5e-3)
-    assert t.n_samples == 1
+    with pytest.raises(ValueError, match=r"\(depth_mm < 1.5\) for a tare \(got 1 in"):
+        rc.remove_tare(rec, contact_depth=1.5e-3)  # one sample is not a bias estimate
+    assert "tare skipped: 1 sample before" in rc.tare_skip_note(rec, contact_depth=1.5e-3)
 
 
 @pytest.mark.parametrize(

@@ -289,8 +289,8 @@ def test_inserted_length_beyond_needle_raises_with_sample():
         ({"model": 2.5}, "model must be one of 1, 2, 3"),
         ({"needle_length": 0.0}, "needle_length must be > 0"),
         ({"flexural_rigidity": -1.0}, "flexural_rigidity must be > 0"),
-        ({"sensor_offset": math.nan}, r"sensor_offset must be a finite number >= 0 m \(got nan\)"),
-        ({"sensor_offset": -0.005}, r"sensor_offset must be >= 0 m \(got -0.005\)"),
+        ({"sensor_offset": math.nan}, r"sensor_offset must be a finite number in \[0, 1\] m \(got nan\)"),
+        ({"sensor_offset": -0.005}, r"sensor_offset must be in \[0, 1\] m \(got -0.005\)"),
         ({"min_inserted_length": 0.0}, "min_inserted_length must be > 0"),
     ],
 )

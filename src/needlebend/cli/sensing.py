@@ -163,7 +163,7 @@ def _virtual_sensor_json(run, m, exact_loads, gauge, needle, sensor_offset_mm) -
             "flexural_rigidity_nm2": needle.flexural_rigidity,
         },
         "sensor_offset_mm": sensor_offset_mm,
-        "tare": None if t is None else {"force_n": t.force, "moment_nm": t.moment, "samples": t.n_samples},
+        "tare": None if t is None or not t.n_samples else {"force_n": t.force, "moment_nm": t.moment, "samples": t.n_samples},
         "smooth": None if run.window is None else {"window": run.window, "order": run.order},
         "flag_counts": {"not_inserted": int(res.not_inserted.sum()), "ill_conditioned": int(res.ill_conditioned.sum())},
         "time_s": rec.time,
