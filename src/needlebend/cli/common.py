@@ -117,15 +117,28 @@ class Integer(click.ParamType):
 FLOAT = Number()
 
 
+def parse_numbers(name: str, text: str | None, counts=(2,), *, layout: str, sep: str = ",") -> tuple[float, ...] | None:
+    """``text`` as finite numbers separated by ``sep``, as many as one of ``counts`` (None stays None).
+
+    A usage error names ``name``: ``must be <layout> (got ...)`` when it does not parse or has the
+    wrong count, ``must be finite (got ...)`` for NaN or infinity.
+    """
+    if text is None:
+        return None
+    try:
+        vals = tuple(float(p) for p in text.split(sep))
+    except ValueError:
+        vals = ()
+    if len(vals) not in counts:
+        raise click.UsageError(f"{name} must be {layout} (got {text!r})")
+    if not all(math.isfinite(v) for v in vals):
+        raise click.UsageError(f"{name} must be finite (got {text!r})")
+    return vals
+
+
 def parse_pair(name: str, text: str, sep: str = ":", what: str = "A:B") -> tuple[float, float]:
     """Two finite numbers ``A<sep>B``, or a usage error naming ``name`` and the layout ``what``."""
-    try:
-        a, b = (float(p) for p in text.split(sep))
-    except ValueError:
-        raise click.UsageError(f"{name} must be {what} (got {text!r})") from None
-    if not (math.isfinite(a) and math.isfinite(b)):
-        raise click.UsageError(f"{name} must be finite (got {text!r})")
-    return a, b
+    return parse_numbers(name, text, (2,), layout=what, sep=sep)
 
 
 def finite(name: str, value: float | None, positive: bool = False, nonneg: bool = False):

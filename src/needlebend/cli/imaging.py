@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING
 import click
 import numpy as np
 
-from .common import emit_json, output_file, plural, reword
+from .common import emit_json, in_range, output_file, parse_numbers, plural, reword
 from .observations import segment_csv_options, segment_output, track_us_csv_options, tracked_output
 
 if TYPE_CHECKING:
@@ -58,28 +58,12 @@ _SEGMENT_FLAGS = {"entry_px": "--entry-px", "polarity": "--polarity", "inserted_
 # ---------------------------------------------------------------------- parsing
 def _pair(name: str, text: str | None) -> tuple[float, float] | None:
     """Parse ``X,Y`` (two finite numbers)."""
-    if text is None:
-        return None
-    try:
-        x, y = (float(p) for p in text.split(","))
-    except ValueError:
-        raise click.UsageError(f"{name} must be X,Y in pixels, e.g. 120,80 (got {text!r})") from None
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise click.UsageError(f"{name} must be finite (got {text!r})")
-    return x, y
+    return parse_numbers(name, text, (2,), layout="X,Y in pixels, e.g. 120,80")
 
 
 def _roi(text: str | None) -> tuple[float, float, float, float] | None:
     """Parse ``--roi X0,Y0,X1,Y1`` (four numbers; the library checks them against the image)."""
-    if text is None:
-        return None
-    try:
-        vals = tuple(float(p) for p in text.split(","))
-    except ValueError:
-        vals = ()
-    if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
-        raise click.UsageError(f"--roi must be X0,Y0,X1,Y1 in pixels, e.g. 60,40,600,460 (got {text!r})")
-    return vals
+    return parse_numbers("--roi", text, (4,), layout="X0,Y0,X1,Y1 in pixels, e.g. 60,40,600,460")
 
 
 def _spacing_mm(name: str, text: str | None) -> tuple[float, float] | None:
@@ -98,12 +82,7 @@ def _spacing_mm(name: str, text: str | None) -> tuple[float, float] | None:
     return (parts[0], parts[-1])
 
 
-def _in_range(name: str, value: float | None, lo: float, hi: float, unit: str):
-    if value is None:
-        return None
-    if not math.isfinite(value) or not (lo < value <= hi):
-        raise click.UsageError(f"{name} must be in ({lo:g}, {hi:g}] {unit} (got {value:g})")
-    return value
+_in_range = in_range  # the shared check (cli/common.py)
 
 
 def _read(paths) -> ImageSequence:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import click
 
-from .common import build_needle, finite, in_range, n_links_type, needle_options
+from .common import build_needle, finite, in_range, n_links_type, needle_options, parse_numbers
 from ..model.lumped import K1_RANGE, LumpedModel
 
 __all__ = ["register"]
@@ -48,15 +48,7 @@ def _restore_signals(previous: dict) -> None:
 
 
 def _triple(name: str, text: str | None, n: int):
-    if text is None:
-        return None
-    try:
-        vals = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise click.UsageError(f"{name} must be {n} comma-separated numbers (got {text!r})") from None
-    if len(vals) != n or not all(math.isfinite(v) for v in vals):
-        raise click.UsageError(f"{name} must be {n} comma-separated finite numbers (got {text!r})")
-    return vals
+    return parse_numbers(name, text, (n,), layout=f"{n} comma-separated numbers")
 
 
 def _address(name: str, text: str):
