@@ -239,3 +239,13 @@ def test_confidence_drops_when_the_tracked_point_stops_while_the_depth_advances(
     assert np.median(conf[:10]) > 0.5  # a few mm of standing still is not yet suspicious
     assert np.all(conf[-15:] < 0.35) and all(r.held and "static echo" in r.reason for r in stuck[-15:])
     # a needle that keeps moving as predicted keeps its confidence (the main scenario): checked there
+
+
+def test_the_docs_example_of_the_core_runs(capsys):
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "live.md").read_text()
+    block = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    exec(compile(block, "docs/live.md", "exec"), {})
+    assert "'held': 0" in capsys.readouterr().out
