@@ -10,8 +10,10 @@ speed, each with a naive baseline in the same run:
   is the needle-to-speckle contrast (20 dB is the "realistic" level).
   A present frame counts as *lost* when the needle is not found or the error
   exceeds 1 mm; the paper never says "missing", so only the error counts for it.
-* longitudinal -- :func:`needlebend.imaging.longitudinal.segment` against the papers'
-  single RANSAC on the same candidate points (no distractor rules), both
+* longitudinal -- :func:`needlebend.imaging.longitudinal.segment` with
+  ``method="paper"`` (the papers' candidates, sequential RANSAC with the
+  distractor rules) against the papers' single RANSAC on the same candidate
+  points (no distractor rules), both
   taking the tip by arc length from the given entry. 640 x 480 images at
   0.2 mm with container walls / a bright boundary and short echoes; the noise
   level is the camera noise SD or the ultrasound contrast. A *failure* is an
@@ -193,9 +195,9 @@ def longitudinal_accuracy(levels_by_polarity, seeds):
                 for key in err:
                     try:
                         if key == "arc":
-                            tip = segment(img, h, entry_px=sc.entry_px, inserted_length_m=sc.inserted_length_m, polarity=polarity).tip_px
+                            tip = segment(img, h, entry_px=sc.entry_px, inserted_length_m=sc.inserted_length_m, polarity=polarity, method="paper").tip_px
                         elif key == "int":
-                            tip = segment(img, h, entry_px=sc.entry_px, polarity=polarity).tip_px
+                            tip = segment(img, h, entry_px=sc.entry_px, polarity=polarity, method="paper").tip_px
                         else:
                             tip = naive_segment(img, h, sc.entry_px, sc.inserted_length_m, polarity)
                     except ValueError:
@@ -221,8 +223,9 @@ def longitudinal_speed(repeat: int):
         img, _ = longitudinal_image(sc, 123)
         h = sc.pixel_spacing_m
         out[polarity] = (
-            median_time(lambda: segment(img, h, entry_px=sc.entry_px, inserted_length_m=sc.inserted_length_m, polarity=polarity), repeat) * 1e3,
-            median_time(lambda: segment(img, h, entry_px=sc.entry_px, inserted_length_m=sc.inserted_length_m), repeat) * 1e3,
+            median_time(lambda: segment(img, h, entry_px=sc.entry_px, inserted_length_m=sc.inserted_length_m, polarity=polarity,
+                                        method="paper"), repeat) * 1e3,
+            median_time(lambda: segment(img, h, entry_px=sc.entry_px, inserted_length_m=sc.inserted_length_m, method="paper"), repeat) * 1e3,
             median_time(lambda: naive_segment(img, h, sc.entry_px, sc.inserted_length_m, polarity), repeat) * 1e3,
         )
     return out

@@ -1,8 +1,10 @@
 """Regenerate the figures of docs/imaging.md.
 
 Run: ``.venv/bin/python docs/make_imaging_figures.py`` (writes
-docs/img/imaging_transverse.png and docs/img/imaging_longitudinal.png).
-Every image is synthetic with a known truth (:mod:`needlebend.imaging.synthetic`).
+docs/img/imaging_transverse.png, docs/img/imaging_longitudinal.png,
+docs/img/imaging_generators.png and docs/img/imaging_realistic.png).
+Every image is synthetic with a known truth (:mod:`needlebend.imaging.synthetic`,
+:mod:`needlebend.imaging.synthetic_bmode`, :mod:`needlebend.imaging.synthetic_camera`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ from needlebend.imaging.synthetic import (
     longitudinal_image,
     transverse_sequence,
 )
+from needlebend.imaging.synthetic_bmode import BModeScene, Interface, bmode_frame, random_bmode_scene
+from needlebend.imaging.synthetic_camera import CameraScene, camera_frame
 from needlebend.imaging.transverse import track, track_centroid
 
 IMG = Path(__file__).parent / "img"
@@ -118,8 +122,68 @@ def longitudinal():
     plt.close(fig)
 
 
+def generators():
+    """Side by side: the same needle with one effect of the realistic generators added at a time."""
+    base = dict(annotations=False, reverb_count=0, shadow=1.0, shaft_falloff_db=0.0, tip_fade_db=0.0, blur_growth=0.0,
+                tgc_residual_db_per_cm=0.0, entry_depth_m=0.01, heading_deg=18.0, curvature_per_m=3.0, inserted_length_m=0.04)
+    panels = [
+        ("speckle + needle (20 dB), margin", BModeScene(**base)),
+        ("+ text, depth scale, focus mark", BModeScene(**{**base, "annotations": True})),
+        ("+ reverberation, shadow, fading shaft/tip", BModeScene(**{**base, "reverb_count": 3, "shadow": 0.35, "shaft_falloff_db": 3.0, "tip_fade_db": 3.0})),
+        ("+ TGC, depth blur, 10 dB", BModeScene(**{**base, "tgc_residual_db_per_cm": 1.5, "blur_growth": 1.0, "contrast_db": 10.0})),
+        ("+ wall, water, blobs", BModeScene(**{**base, "interfaces": (Interface(0.03),), "water_depth_m": 0.003, "blobs": 5})),
+        ("convex probe: sector, JPEG", BModeScene(**{**base, "probe": "convex", "annotations": True, "jpeg_quality": 70, "entry_depth_m": 0.006})),
+    ]
+    fig, axes = plt.subplots(2, 4, figsize=(16, 6.4))
+    for ax, (title, scene) in zip(axes.ravel()[:6], panels):
+        img, _ = bmode_frame(scene, 3)
+        ax.imshow(img, cmap="gray", vmin=0, vmax=255)
+        ax.set_title(title, fontsize=9)
+        ax.set_axis_off()
+    cams = [("camera: gel block, holder, robot", CameraScene(jpeg_quality=None, light_gradient=0.0, vignette=0.0)),
+            ("+ uneven light, reflection, JPEG 60", CameraScene(light_gradient=0.5, vignette=0.4, reflection=0.7, jpeg_quality=60))]
+    for ax, (title, scene) in zip(axes.ravel()[6:], cams):
+        img, _ = camera_frame(scene, 3)
+        ax.imshow(img, cmap="gray", vmin=0, vmax=255)
+        ax.set_title(title, fontsize=9)
+        ax.set_axis_off()
+    fig.tight_layout()
+    fig.savefig(IMG / "imaging_generators.png", dpi=90)
+    plt.close(fig)
+
+
+def realistic():
+    """segment (ridge, default) against the papers' pipeline on realistic frames, with the scan region found."""
+    cases = [("linear, 20 dB, wall", dict(interfaces=(Interface(0.03),))),
+             ("convex, 10 dB, wall, JPEG", dict(probe="convex", contrast_db=10.0, interfaces=(Interface(0.035, contrast_db=28.0),), jpeg_quality=85))]
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.9))
+    for ax, (title, kw) in zip(axes, cases):
+        scene = random_bmode_scene(11, **kw)
+        img, truth = bmode_frame(scene, 11)
+        ridge = segment(img, scene.pixel_spacing_m)
+        ax.imshow(img, cmap="gray", vmin=0, vmax=255)
+        m = ridge.region.mask
+        ax.contour(m, levels=[0.5], colors="tab:olive", linewidths=0.8)
+        ax.plot(truth.centreline_px[:, 0], truth.centreline_px[:, 1], "y-", lw=3, alpha=0.5, label="true needle")
+        ax.plot(ridge.curve_px[:, 0], ridge.curve_px[:, 1], "c-", lw=1.2, label=f"segment (ridge), confidence {ridge.confidence:.2f}")
+        ax.plot(*ridge.tip_px, "rx", ms=10, mew=2, label=f"tip ({np.hypot(*(ridge.tip_px - truth.tip_px)):.1f} px off)")
+        try:
+            paper = segment(img, scene.pixel_spacing_m, method="paper")
+            ax.plot(paper.curve_px[:, 0], paper.curve_px[:, 1], "m--", lw=1.2, label="papers' pipeline (method='paper')")
+        except ValueError:
+            pass
+        ax.set_title(f"{title}; olive: scan region found ({ridge.region.kind})", fontsize=9)
+        ax.legend(loc="lower right", fontsize=7)
+        ax.set_axis_off()
+    fig.tight_layout()
+    fig.savefig(IMG / "imaging_realistic.png", dpi=100)
+    plt.close(fig)
+
+
 if __name__ == "__main__":
     IMG.mkdir(exist_ok=True)
     transverse()
     longitudinal()
-    print("wrote", IMG / "imaging_transverse.png", "and", IMG / "imaging_longitudinal.png")
+    generators()
+    realistic()
+    print("wrote", *(IMG / f"imaging_{n}.png" for n in ("transverse", "longitudinal", "generators", "realistic")))

@@ -34,7 +34,7 @@ region's border, container walls and the bottom line; here:
    tail and shadow lie below it and pull the ridge filter's centre down; the
    middle of a dark one).
 6. The tip without an inserted length: along the fitted curve the contrast
-   profile (smoothed over two needle diameters; against the side above a
+   profile (smoothed over one needle diameter; against the side above a
    bright needle, both sides of a dark one) is followed from the entry; the tip is the last point above ``max(1, 0.4 x`` its median over
    the inliers``)`` before a gap of ``run_gap`` px below it (the far end of the
    inliers when the profile never rises above it).
@@ -194,7 +194,7 @@ def _contrast_profile(geo: _Geometry, smoothed, model, u0, u1, sign, noise):
     centre, a, b = at(0.0), at(d), at(-d)
     # a bright needle against the side above it (its reverberations and shadow lie below)
     prof = (centre - b) / noise if sign > 0 else np.minimum(b - centre, a - centre) / noise
-    width = max(1, int(round(4.0 * geo.rw)))
+    width = max(1, int(round(2.0 * geo.rw)))
     return ug, ndi.uniform_filter1d(prof, width, mode="nearest")
 
 
@@ -355,7 +355,7 @@ def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, setting
             curve = fit_needle(u, v, pts.evidence, geo.extent, settings, entry_uv, geo.radius_px, min_score=floor,
                                judge=_judge(geo, border, u, entry_uv), residual_px=resid, gap_px=geo.run_gap, lead_px=geo.snap)
         except ValueError:
-            reasons.append(f"every {pol} line found hugs the scan region's border, spans it wall to wall"
+            reasons.append(f"every {pol} line found hugs the scan region's border or spans it wall to wall"
                            + (" or misses the entry point" if entry_uv is not None else ""))
             continue
         if best is None or curve.score > best[0].score:

@@ -68,6 +68,9 @@ __all__ = ["Interface", "BModeScene", "BModeTruth", "bmode_frame", "random_bmode
 
 PROBES = ("linear", "convex")
 
+#: Least distance of a random needle's tip from the scan region's border (:func:`random_bmode_scene`), m.
+TIP_CLEARANCE_M = 4e-3
+
 
 @dataclass(frozen=True)
 class Interface:
@@ -419,7 +422,9 @@ def random_bmode_scene(rng: np.random.Generator | int | None = None, **overrides
     """A scene with a random needle (entry depth, heading, curvature, length) inside the default region.
 
     ``overrides`` set any :class:`BModeScene` field; the needle is drawn
-    until it stays inside the scan region.
+    until it stays inside the scan region with its tip at least
+    ``TIP_CLEARANCE_M`` from the region's border (a tip at the edge of the
+    field of view cannot be told from a needle leaving it).
     """
     rng = np.random.default_rng(rng)
     for _ in range(200):
@@ -437,5 +442,7 @@ def random_bmode_scene(rng: np.random.Generator | int | None = None, **overrides
         k = np.round(c[:, 0]).astype(int)
         ok = (r >= 0) & (r < mask.shape[0]) & (k >= 0) & (k < mask.shape[1])
         if ok.all() and mask[r[1:], k[1:]].all():
-            return scene
+            clearance = ndi.distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1][r[-1], k[-1]] * scene.pixel_spacing_m
+            if clearance >= TIP_CLEARANCE_M:
+                return scene
     raise ValueError("no needle fits inside the scan region with these overrides")
