@@ -32,6 +32,23 @@ def _as_float(name: str, value, want: str = "") -> float:
     return x
 
 
+class LengthError(ValueError):
+    """A one-line :class:`ValueError` whose lengths the caller can say in its own unit.
+
+    ``template`` names the lengths as ``{name}`` fields and the unit as
+    ``{unit}``; ``str(error)`` says them in m, :meth:`say` in any unit (the CLI
+    says mm, with its flag names put in by :func:`needlebend.cli.common.reword`).
+    """
+
+    def __init__(self, template: str, **lengths: float):
+        self.template, self.lengths = template, lengths
+        super().__init__(self.say())
+
+    def say(self, scale: float = 1.0, unit: str = "m") -> str:
+        """The message with every length times ``scale``, in ``unit`` (6 significant digits)."""
+        return self.template.format(unit=unit, **{k: f"{v * scale:g}" for k, v in self.lengths.items()})
+
+
 def check_positive(name: str, value, unit: str = "") -> float:
     """Return ``value`` as a float, or raise if it is not finite and > 0."""
     x = _as_float(name, value, f"> 0{' ' + unit if unit else ''}")

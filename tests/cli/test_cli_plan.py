@@ -52,18 +52,40 @@ def test_plan_table_and_options(capsys):
     assert json.loads(out)["made_flips_mm"] == [45.0]
 
 
-@pytest.mark.parametrize(
-    "extra, text",
-    [
-        (["--target-depth-mm", "240"], "target_depth must be in (0.04, 0.2] m"),
-        (["--target-depth-mm", "30"], "target_depth must be in (0.04, 0.2] m"),
-        (["--target-depth-mm", "140", "--target-offset-mm", "9"], "the offsets reachable"),
-        (["--target-depth-mm", "140", "--flip-mm", "10", "--flip-mm", "15"], "at least min_spacing"),
-        (["--target-depth-mm", "140", "--observe", "40:x"], "--observe must be DEPTH_MM:OFFSET_MM"),
-        (["--target-depth-mm", "140", "--max-flips", "0"], "max_flips must be an integer"),
-    ],
-)
+#: The one-line errors, exactly: the flag and its range in the flag's units (mm), never the planner's metres.
+BAD = [
+    (["--target-depth-mm", "240"], "--target-depth-mm must be in (40, 200] mm (got 240)"),
+    (["--target-depth-mm", "30"], "--target-depth-mm must be in (40, 200] mm (got 30)"),
+    (["--target-depth-mm", "140", "--current-depth-mm", "250"],
+     "--current-depth-mm must be in [0, 200) mm, before the needle's end (got 250)"),
+    (["--target-depth-mm", "140", "--flip-mm", "10", "--flip-mm", "15"],
+     "--flip-mm values must be at least --min-spacing-mm = 10 mm apart (got 10 and 15 mm)"),
+    (["--target-depth-mm", "140", "--flip-mm", "45"],
+     "--flip-mm must be at or before --current-depth-mm = 40 mm (got 45 mm)"),
+    (["--target-depth-mm", "140", "--observe", "40:x"], "--observe must be DEPTH_MM:OFFSET_MM, e.g. 40:0.9 (got '40:x')"),
+    (["--target-depth-mm", "140", "--max-flips", "0"], "--max-flips must be in [1, 10] (got 0)"),
+    (["--target-depth-mm", "140", "--min-spacing-mm", "-1"], "--min-spacing-mm must be a finite number >= 0 mm (got -1)"),
+    (["--target-depth-mm", "nan"], "--target-depth-mm must be a finite number of mm (got nan)"),
+]
+
+
+@pytest.mark.parametrize("extra, text", BAD)
 def test_plan_bad_input_is_one_line_exit_2(capsys, extra, text):
     code, out, err = run(capsys, "plan", *G18, "--tip-load-n", "1.47", *OBS, *extra)
     assert code == 2 and out == ""
-    assert len(err.splitlines()) == 1 and err.startswith("error:") and text in err, err
+    assert err == f"error: {text}\n"
+
+
+def test_plan_unreachable_target_says_the_band_in_mm(capsys):
+    """The band in the message is the library's band (m) said in mm, to the digits shown."""
+    from needlebend.model.needle import Needle
+
+    ident = identify_path(PathMemoryModel(Needle.from_gauge(18, 0.2)), 1.47,
+                          np.array([[20, 0.06], [30, 0.14], [40, 0.25]]) / 1e3)
+    lo, hi = plan(ident, current_depth=0.04, target_depth=0.14, target_offset=0.0, nearest=True).band
+    code, out, err = run(capsys, "plan", *G18, "--tip-load-n", "1.47", *OBS, "--target-depth-mm", "140",
+                         "--target-offset-mm", "9")
+    assert code == 2 and out == ""
+    assert err == (f"error: --target-offset-mm must be in [{lo * 1e3:g}, {hi * 1e3:g}] mm, the offsets reachable at "
+                   "--target-depth-mm = 140 mm with at most 1 flip(s) from 40 mm (got 9)\n")
+    assert 0.1 < lo * 1e3 < hi * 1e3 < 9

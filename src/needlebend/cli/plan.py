@@ -8,47 +8,59 @@ main ``needlebend`` group. mm on the command line, SI inside.
 
 from __future__ import annotations
 
-import math
-
 import click
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from .._checks import LengthError
 from ..model.nonholonomic import NonholonomicModel
 from ..model.path_fit import identify_path
 from ..model.path_memory import PathMemoryModel
 from ..model.planning import MAX_FLIPS, plan
-from .common import build_needle, emit_json, finite, needle_options
+from .common import FLOAT, Integer, Number, build_needle, emit_json, library, needle_options, parse_pair, reword
 
 __all__ = ["register", "plan_cmd"]
 
 MODELS = {"path-memory": PathMemoryModel, "nonholonomic": NonholonomicModel}
 
+#: The planner's parameter names as the command's flags (longer names first: whole phrases are re-worded).
+FLAGS = {
+    "flips already made": "--flip-mm", "flips": "--flip-mm values", "current_depth": "--current-depth-mm",
+    "target_depth": "--target-depth-mm", "target_offset": "--target-offset-mm", "min_spacing": "--min-spacing-mm",
+    "max_flips": "--max-flips", "tip_offset": "--tip-offset-mm",
+}
 
-def _pair(text: str) -> tuple[float, float]:
+
+def _plan(ident, **si):
+    """:func:`plan` with its errors said with the flags, lengths in mm."""
     try:
-        depth, value = (float(p) for p in text.split(":"))
-    except ValueError:
-        raise click.UsageError(f"--observe must be DEPTH_MM:OFFSET_MM, e.g. 40:0.9 (got {text!r})") from None
-    if not (math.isfinite(depth) and math.isfinite(value)):
-        raise click.UsageError(f"--observe must be finite (got {text!r})")
-    return depth, value
+        return plan(ident, **si)
+    except LengthError as exc:
+        raise click.UsageError(reword(exc.say(1e3, "mm"), FLAGS)) from None
+    except ValueError as exc:
+        raise click.UsageError(reword(str(exc).splitlines()[0], FLAGS)) from None
+
+
+_MM = Number(unit="mm")
 
 
 @click.command("plan")
 @needle_options
-@click.option("--tip-load-n", type=float, required=True, help="Transverse tip load Q, N (> 0), before any flip.")
+@click.option("--tip-load-n", type=Number(positive=True, unit="N"), required=True,
+              help="Transverse tip load Q, N (> 0), before any flip.")
 @click.option("--observe", "observe", multiple=True, required=True, metavar="DEPTH_MM:OFFSET_MM",
               help="Tip deflection at an insertion depth (with --probe-depth-mm: the shaft offset in that plane); repeat.")
-@click.option("--probe-depth-mm", type=float, help="The observations are shaft offsets seen by a probe fixed at this depth, mm.")
-@click.option("--flip-mm", "flips_mm", multiple=True, type=float, help="Insertion depth of a bevel flip already made, mm; repeat.")
-@click.option("--current-depth-mm", type=float, help="Insertion depth now, mm (default: the deepest observation).")
-@click.option("--target-depth-mm", type=float, required=True, help="Depth of the target, mm.")
-@click.option("--target-offset-mm", type=float, default=0.0, show_default=True, help="Lateral offset wanted there, mm (0: on the axis).")
-@click.option("--max-flips", type=int, default=1, show_default=True, help=f"At most this many new flips (1 … {MAX_FLIPS}).")
-@click.option("--min-spacing-mm", type=float, default=10.0, show_default=True, help="Least distance between flips, mm.")
-@click.option("--tip-offset-mm", type=float, help="Measured tip deflection now, mm: the path is shifted through it.")
+@click.option("--probe-depth-mm", type=_MM, help="The observations are shaft offsets seen by a probe fixed at this depth, mm.")
+@click.option("--flip-mm", "flips_mm", multiple=True, type=_MM, help="Insertion depth of a bevel flip already made, mm; repeat.")
+@click.option("--current-depth-mm", type=_MM, help="Insertion depth now, mm (default: the deepest observation).")
+@click.option("--target-depth-mm", type=_MM, required=True, help="Depth of the target, mm.")
+@click.option("--target-offset-mm", type=_MM, default=0.0, show_default=True, help="Lateral offset wanted there, mm (0: on the axis).")
+@click.option("--max-flips", type=Integer(1, MAX_FLIPS), default=1, show_default=True,
+              help=f"At most this many new flips (1 … {MAX_FLIPS}).")
+@click.option("--min-spacing-mm", type=Number(nonneg=True, unit="mm"), default=10.0, show_default=True,
+              help="Least distance between flips, mm.")
+@click.option("--tip-offset-mm", type=FLOAT, help="Measured tip deflection now, mm: the path is shifted through it.")
 @click.option("--model", "model_name", type=click.Choice(sorted(MODELS)), default="path-memory", show_default=True,
               help="Needle model the plan is made with (path-memory: the shaft stays in its cut; nonholonomic: constant curvature).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
@@ -56,19 +68,15 @@ def plan_cmd(tip_load_n, observe, probe_depth_mm, flips_mm, current_depth_mm, ta
              max_flips, min_spacing_mm, tip_offset_mm, model_name, as_json, **needle_opts):
     """Flip depths that bring the tip to a target offset at a target depth (docs/steering.md)."""
     needle = build_needle(**needle_opts)
-    q = finite("--tip-load-n", tip_load_n, positive=True)
-    obs = np.array([_pair(t) for t in observe]) / 1e3
+    obs = np.array([parse_pair("--observe", t, what="DEPTH_MM:OFFSET_MM, e.g. 40:0.9") for t in observe]) / 1e3
     model = MODELS[model_name](needle, flips=tuple(np.asarray(flips_mm, dtype=float) / 1e3))
-    plane = None if probe_depth_mm is None else finite("--probe-depth-mm", probe_depth_mm) / 1e3
-    ident = identify_path(model, q, obs, plane_depth=plane)
-    current = float(obs[:, 0].max()) if current_depth_mm is None else finite("--current-depth-mm", current_depth_mm) / 1e3
-    tip = None if tip_offset_mm is None else finite("--tip-offset-mm", tip_offset_mm) / 1e3
-    p = plan(
-        ident, current_depth=current, target_depth=finite("--target-depth-mm", target_depth_mm) / 1e3,
-        target_offset=finite("--target-offset-mm", target_offset_mm) / 1e3, max_flips=max_flips,
-        min_spacing=finite("--min-spacing-mm", min_spacing_mm) / 1e3, tip_offset=tip,
-    )
-    curvature = _curvature(model, q, ident.k0)
+    plane = None if probe_depth_mm is None else probe_depth_mm / 1e3
+    ident = library(lambda: identify_path(model, tip_load_n, obs, plane_depth=plane), {"tip_load": "--tip-load-n"})
+    current = float(obs[:, 0].max()) if current_depth_mm is None else current_depth_mm / 1e3
+    tip = None if tip_offset_mm is None else tip_offset_mm / 1e3
+    p = _plan(ident, current_depth=current, target_depth=target_depth_mm / 1e3, target_offset=target_offset_mm / 1e3,
+              max_flips=max_flips, min_spacing=min_spacing_mm / 1e3, tip_offset=tip)
+    curvature = _curvature(model, tip_load_n, ident.k0)
     if as_json:
         emit_json({
             "model": model_name, "foundation_modulus_n_per_m2": float(f"{ident.k0:.6g}"),

@@ -45,7 +45,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import optimize
 
-from .._checks import check_finite, check_in_range, check_nonnegative
+from .._checks import LengthError, check_finite, check_nonnegative
 
 __all__ = ["Plan", "plan", "predicted_path"]
 
@@ -191,10 +191,13 @@ def plan(
     if not hasattr(model, "flip_effect"):
         raise ValueError("plan needs an identification of a path model (path-memory or nonholonomic; see identify_path)")
     length = model.needle.length
-    c = check_in_range("current_depth", current_depth, 0.0, length, "m", closed_low=True)
-    if c >= length:
-        raise ValueError(f"current_depth must be in [0, {length:g}) m, before the needle's end (got {current_depth!r})")
-    t = check_in_range("target_depth", target_depth, c, length, "m")
+    c = check_finite("current_depth", current_depth)
+    if not 0.0 <= c < length:
+        raise LengthError("current_depth must be in [0, {length}) {unit}, before the needle's end (got {got})",
+                          length=length, got=c)
+    t = check_finite("target_depth", target_depth)
+    if not c < t <= length:
+        raise LengthError("target_depth must be in ({c}, {length}] {unit} (got {got})", c=c, length=length, got=t)
     goal = check_finite("target_offset", target_offset)
     if isinstance(max_flips, bool) or not isinstance(max_flips, (int, np.integer)) or not 1 <= max_flips <= MAX_FLIPS:
         raise ValueError(f"max_flips must be an integer in [1, {MAX_FLIPS}] (got {max_flips!r})")
@@ -202,9 +205,11 @@ def plan(
     made = model.flips
     for a, b in zip(made, made[1:]):
         if b - a < spacing - 1e-12:
-            raise ValueError(f"flips must be at least min_spacing = {spacing:g} m apart (got {a:g} and {b:g} m)")
+            raise LengthError("flips must be at least min_spacing = {s} {unit} apart (got {a} and {b} {unit})",
+                              s=spacing, a=a, b=b)
     if made and made[-1] > c + 1e-12:
-        raise ValueError(f"flips already made must be at or before current_depth = {c:g} m (got {made[-1]:g} m)")
+        raise LengthError("flips already made must be at or before current_depth = {c} {unit} (got {f} {unit})",
+                          c=c, f=made[-1])
     if tip_offset is not None:
         tip_offset = check_finite("tip_offset", tip_offset)
     prob = _Problem(identification, c, t, spacing, tip_offset)
@@ -212,9 +217,10 @@ def plan(
     tol = 1e-9 + 1e-9 * max(abs(lo), abs(hi))
     aim = min(max(goal, lo), hi)
     if not lo - tol <= goal <= hi + tol and not nearest:
-        raise ValueError(
-            f"target_offset must be in [{lo:.6g}, {hi:.6g}] m, the offsets reachable at target_depth = {t:g} m "
-            f"with at most {max_flips} flip(s) from {prob.earliest:g} m (got {goal:g})"
+        raise LengthError(
+            "target_offset must be in [{lo}, {hi}] {unit}, the offsets reachable at target_depth = {t} {unit} "
+            f"with at most {max_flips} flip(s) from {{earliest}} {{unit}} (got {{goal}})",
+            lo=lo, hi=hi, t=t, earliest=prob.earliest, goal=goal,
         )
     flips = _one_flip(prob, aim)
     if max_flips > 1 and flips and flips[0] > prob.earliest + 1e-9:  # at the band's end only one flip reaches it
