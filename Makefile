@@ -24,6 +24,8 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/lumped.py
 	$(BIN)/python benchmarks/virtual_sensor.py
+	$(BIN)/python benchmarks/recordings.py
+	$(BIN)/python benchmarks/simulator.py
 	$(BIN)/python benchmarks/imaging.py --quick
 	$(BIN)/python benchmarks/live.py
 

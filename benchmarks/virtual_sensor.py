@@ -17,7 +17,7 @@ import numpy as np
 from needlebend.sensing.synthetic import PAPER_NEEDLE
 from needlebend.sensing.virtual_sensor import LOAD_SHAPES, MODELS, estimate_tip_deflection
 
-from _bench import median_time  # noqa: E402 (benchmarks/ is on sys.path)
+from _bench import median_time, write_results  # noqa: E402 (benchmarks/ is on sys.path)
 
 L = PAPER_NEEDLE.length
 EI = PAPER_NEEDLE.flexural_rigidity
@@ -63,6 +63,7 @@ def main():
     print(f"virtual sensor, {n} samples (a 1 kHz recording of {n / 60e3:.1f} min), median of "
           f"{args.repeats} runs (naive loop: {args.naive_repeats}); numpy {np.__version__}")
     print(f"{'model':>5} {'deflection':>12} {'vectorised ms':>14} {'naive loop ms':>14} {'speed-up':>9} {'max |diff| m':>13}")
+    rows = []
     for model in MODELS:
         for exact in (False, True):
             def vec():
@@ -75,7 +76,10 @@ def main():
             diff = float(np.max(np.abs(vec().tip_deflection - np.array(naive(force, moment, depth, model, exact)))))
             label = "exact loads" if exact else "point loads"
             print(f"{model:>5} {label:>12} {t_vec * 1e3:>14.1f} {t_loop * 1e3:>14.1f} {t_loop / t_vec:>8.0f}× {diff:>13.2e}")
+            rows.append({"task": f"model {model}, {label}, {n} samples", "median_wall_s": t_vec,
+                         "naive_median_wall_s": t_loop, "speed_up": t_loop / t_vec, "max_abs_diff_m": diff})
     print("target: well under 1 s per model for 600 000 samples")
+    print(f"figures written to {write_results('virtual_sensor', rows)}")
 
 
 if __name__ == "__main__":

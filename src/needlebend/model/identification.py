@@ -406,6 +406,8 @@ def _check_load(model: LumpedModel, tip_load) -> float:
 
 
 def _check_k1_bounds(k1_bounds) -> tuple[float, float]:
+    if k1_bounds is DEFAULT_K1_BOUNDS:
+        return k1_bounds
     lo = check_in_range("k1_bounds[0]", k1_bounds[0], *K1_RANGE, closed_low=True)
     hi = check_in_range("k1_bounds[1]", k1_bounds[1], *K1_RANGE, closed_low=True)
     if not lo < hi:

@@ -48,8 +48,9 @@ _TOUCH_TOL = 1e-10  # |v − v_obs| / v_obs accepted as a root where v only touc
 
 def is_monotone(model: LumpedModel, tip_load: float, depth: float, k1: float) -> bool:
     """True when v(k0) at ``depth`` (m) is in the monotone regime (see the module docstring)."""
-    reach = min(depth + model.link_length, model.needle.length)
-    load = abs(tip_load) * reach**2 / model.needle.flexural_rigidity
+    ell = model.link_length
+    reach = min(depth + ell, model.needle.length)
+    load = abs(tip_load) * reach**2 / (model.joint_stiffness * ell)  # K·ℓ = EI
     return k1 >= 0.0 and load <= MONOTONE_LOAD
 
 
