@@ -17,7 +17,6 @@ folder that exists and is not empty is written into without ``--force``.
 
 from __future__ import annotations
 
-import math
 import shlex
 from pathlib import Path
 
@@ -26,7 +25,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..experiments import dataset as ds_mod
-from .common import emit_json, n_links_type, output_file, output_folder, plural
+from .common import Integer, Number, emit_json, n_links_type, output_file, output_folder, parse_numbers, plural
 from ..experiments.presets import PRESETS
 
 __all__ = ["register", "simulate_cmd", "check_cmd", "evaluate_cmd", "demo_chain_cmd"]
@@ -36,6 +35,18 @@ def _progress(console: Console, label: str):
     return Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console)
 
 
+_MM = Number(unit="mm")
+_STEP_MM = Number(0.1, 20.0, unit="mm", closed_low=True)
+_SEED = Integer(0)
+
+
+def _within(flag: str, value: float | None, allowed: Number, why: str = "") -> float | None:
+    """``value`` unchanged, or a usage error ``<flag> must be <allowed><why> (got value)`` (a range known only now)."""
+    if value is not None and not allowed.check(value):
+        raise click.UsageError(f"{flag} must be {allowed.want()}{why} (got {value:g})")
+    return value
+
+
 def _out_folder(path: str, force: bool, flag: str = "--out", inputs=()) -> Path:
     """The output folder, checked before any work (the one rule: needlebend._checks.check_output_folder)."""
     return output_folder(flag, path, force, inputs=inputs)
@@ -43,15 +54,15 @@ def _out_folder(path: str, force: bool, flag: str = "--out", inputs=()) -> Path:
 
 @click.command("simulate")
 @click.option("--preset", type=click.Choice(sorted(PRESETS)), required=True, help="Tissue preset (Rossa et al.'s four tissues).")
-@click.option("--insertions", type=int, default=10, show_default=True, help="Number of insertions, 1–1000.")
+@click.option("--insertions", type=Integer(1, 1000), default=10, show_default=True, help="Number of insertions, 1–1000.")
 @click.option("--out", "out", type=str, required=True, help="Dataset folder to create.")
-@click.option("--seed", type=int, default=1, show_default=True, help="Seed of the random generator.")
-@click.option("--probe-plane-mm", type=float, default=40.0, show_default=True,
+@click.option("--seed", type=_SEED, default=1, show_default=True, help="Seed of the random generator.")
+@click.option("--probe-plane-mm", type=_MM, default=40.0, show_default=True,
               help="Depth of the fixed probe's plane, mm (probe_deflection_mm); 0 for none.")
 @click.option("--images", is_flag=True,
               help="Render ultrasound (and, for the phantoms, camera) frames and measure the deflections from them.")
-@click.option("--us-step-mm", type=float, default=1.0, show_default=True, help="With --images: an ultrasound frame every this many mm.")
-@click.option("--camera-step-mm", type=float, default=2.0, show_default=True, help="With --images: a camera frame every this many mm.")
+@click.option("--us-step-mm", type=_STEP_MM, default=1.0, show_default=True, help="With --images: an ultrasound frame every this many mm.")
+@click.option("--camera-step-mm", type=_STEP_MM, default=2.0, show_default=True, help="With --images: a camera frame every this many mm.")
 @click.option("--force", is_flag=True, help="Write into a non-empty --out folder.")
 def simulate_cmd(preset, insertions, out, seed, probe_plane_mm, images, us_step_mm, camera_step_mm, force):
     """Simulate insertions with the ground-truth simulator and write a dataset.
@@ -62,16 +73,9 @@ def simulate_cmd(preset, insertions, out, seed, probe_plane_mm, images, us_step_
     """
     from ..experiments.simulate import ImageMeasurement, image_pipeline_available, simulate_experiment
 
-    if not 1 <= insertions <= 1000:
-        raise click.UsageError(f"--insertions must be in [1, 1000] (got {insertions})")
     p = PRESETS[preset]
-    if not (math.isfinite(probe_plane_mm) and 0 <= probe_plane_mm < p.final_depth * 1e3):
-        raise click.UsageError(f"--probe-plane-mm must be in [0, {p.final_depth * 1e3:g}) mm (got {probe_plane_mm:g})")
-    if seed < 0:
-        raise click.UsageError(f"--seed must be >= 0 (got {seed})")
-    for flag, v in (("--us-step-mm", us_step_mm), ("--camera-step-mm", camera_step_mm)):
-        if not (math.isfinite(v) and 0.1 <= v <= 20):
-            raise click.UsageError(f"{flag} must be in [0.1, 20] mm (got {v:g})")
+    _within("--probe-plane-mm", probe_plane_mm,
+            Number(0.0, p.final_depth * 1e3, unit="mm", closed_low=True, open_high=True))
     measure = None
     if images:
         if not image_pipeline_available():
@@ -112,7 +116,7 @@ def check_cmd(dataset):
 @click.command("evaluate")
 @click.argument("dataset", type=str)
 @click.option("--out", "out", type=str, required=True, help="Report folder to create (not the dataset nor inside it).")
-@click.option("--sampled-depth-mm", type=float, default=None,
+@click.option("--sampled-depth-mm", type=_MM, default=None,
               help="Sampled depth D of Fig. 11, the baselines and the comparison, mm [default: the measured depth nearest "
                    "4/7 of the final depth, 80 mm of 140].")
 @click.option("--sweep-mm", type=str, default=None,
@@ -120,7 +124,7 @@ def check_cmd(dataset):
                    "30:140:5 for 140 mm, or the measured depths when fewer].")
 @click.option("--reference", type=click.Choice(["auto", "truth", "measured"]), default="auto", show_default=True,
               help="Errors against the truth (if the dataset has it) or the measurement.")
-@click.option("--tip-load-n", type=float, default=None, help="Tip load Q, N (default: from the thin-sample recordings).")
+@click.option("--tip-load-n", type=Number(0.0, 1000.0, unit="N"), default=None, help="Tip load Q, N (default: from the thin-sample recordings).")
 @click.option("--n-links", type=n_links_type(), default=50, show_default=True, help="Number of rigid links of the lumped model.")
 @click.option("--scheme", type=click.Choice(["hencky", "paper"]), default="hencky", show_default=True,
               help="Discretisation of the lumped model (docs/method.md).")
@@ -136,22 +140,16 @@ def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n
         raise click.UsageError(f"{dataset}: {exc}") from None
     length_mm = d.needle.length * 1e3
     final_mm = d.final_depth * 1e3
-    if sampled_depth_mm is not None and not (math.isfinite(sampled_depth_mm) and 0 < sampled_depth_mm <= final_mm):
-        raise click.UsageError(f"--sampled-depth-mm must be in (0, {final_mm:g}] mm, the final depth (got {sampled_depth_mm:g})")
+    _within("--sampled-depth-mm", sampled_depth_mm, Number(0.0, final_mm, unit="mm"), ", the final depth")
     sweep = {}
     if sweep_mm is not None:
-        try:
-            a, b, c = (float(x) for x in sweep_mm.split(":"))
-        except ValueError:
-            raise click.UsageError(f"--sweep-mm must be START:STOP:STEP in mm, e.g. 30:140:5 (got {sweep_mm!r})") from None
-        if not (all(math.isfinite(v) for v in (a, b, c)) and 0 < a <= b <= length_mm and c > 0):
+        a, b, c = parse_numbers("--sweep-mm", sweep_mm, (3,), layout="START:STOP:STEP in mm, e.g. 30:140:5", sep=":")
+        if not (0 < a <= b <= length_mm and c > 0):
             raise click.UsageError(f"--sweep-mm needs 0 < START <= STOP <= {length_mm:g} mm and STEP > 0 (got {sweep_mm!r})")
         if (b - a) / c + 1 > MAX_SWEEP_DEPTHS:
             raise click.UsageError(f"--sweep-mm STEP must be in [{(b - a) / (MAX_SWEEP_DEPTHS - 1):g}, inf) mm for {a:g}:{b:g}, "
                                    f"at most {MAX_SWEEP_DEPTHS} sampled depths (got {c:g})")
         sweep = {"sweep_start": a * 1e-3, "sweep_stop": b * 1e-3, "sweep_step": c * 1e-3}
-    if tip_load_n is not None and not (math.isfinite(tip_load_n) and 0 < tip_load_n <= 1000):
-        raise click.UsageError(f"--tip-load-n must be in (0, 1000] N (got {tip_load_n:g})")
     if reference == "truth" and any(ins.true_tip_deflection is None for ins in d.insertions):
         raise click.UsageError("--reference truth needs the column true_tip_deflection_mm in every insertion table")
     folder = _out_folder(out, force, inputs=(dataset,))
@@ -185,8 +183,8 @@ def evaluate_cmd(dataset, out, sampled_depth_mm, sweep_mm, reference, tip_load_n
 @click.option("--force", is_flag=True, help="Replace an existing --plot file; write into a non-empty --dataset folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.option("--preset", type=click.Choice(sorted(PRESETS)), default="biological", show_default=True, help="Tissue preset.")
-@click.option("--seed", type=int, default=1, show_default=True, help="Seed of the random generator.")
-@click.option("--sampled-depth-mm", type=float, default=40.0, show_default=True, help="Depth of the one frame used, mm.")
+@click.option("--seed", type=_SEED, default=1, show_default=True, help="Seed of the random generator.")
+@click.option("--sampled-depth-mm", type=_MM, default=40.0, show_default=True, help="Depth of the one frame used, mm.")
 @click.option("--dataset", "keep", type=str, default=None, help="Keep the generated one-insertion dataset in this folder.")
 def demo_chain_cmd(plot, force, as_json, preset, seed, sampled_depth_mm, keep):
     """The whole chain on one simulated insertion: transverse frames → tracked deflection → identification
@@ -196,10 +194,7 @@ def demo_chain_cmd(plot, force, as_json, preset, seed, sampled_depth_mm, keep):
     from ..experiments.chain import DEMO_STEPS, demo_chain
 
     final_mm = PRESETS[preset].final_depth * 1e3
-    if not (math.isfinite(sampled_depth_mm) and 0 < sampled_depth_mm <= final_mm):
-        raise click.UsageError(f"--sampled-depth-mm must be in (0, {final_mm:g}] mm, the final depth (got {sampled_depth_mm:g})")
-    if seed < 0:
-        raise click.UsageError(f"--seed must be >= 0 (got {seed})")
+    _within("--sampled-depth-mm", sampled_depth_mm, Number(0.0, final_mm, unit="mm"), ", the final depth")
     out = output_file("--plot", plot, force)
     folder = _out_folder(keep, force, "--dataset") if keep is not None else None
     try:
