@@ -246,7 +246,7 @@ def test_demo_chain_prints_the_table(app, tmp_path):
     "args, text",
     [
         (["--sampled-depth-mm", "0"], "--sampled-depth-mm must be in (0, 140] mm"),
-        (["--sampled-depth-mm", "nan"], "--sampled-depth-mm must be in (0, 140] mm"),
+        (["--sampled-depth-mm", "nan"], "--sampled-depth-mm must be a finite number of mm (got nan)"),
         (["--plot", "x.txt"], "--plot must end in .png, .svg or .pdf"),
         (["--seed", "-3"], "--seed must be >= 0"),
         (["--preset", "jelly"], "jelly"),
