@@ -20,6 +20,7 @@ import numpy as np
 from .._checks import check_finite, check_in_range
 from .identification import (
     DEFAULT_K1_BOUNDS,
+    FIXED_PLANE,
     Identification,
     _as_pairs,
     _check_k1_bounds,

@@ -58,7 +58,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._checks import check_finite, check_in_range, check_positive
+from .._checks import check_in_range, check_positive
 from . import kernel as _kernel
 from . import sweep_kernel as _sk
 from .k0_roots import is_monotone, k0_roots, max_deflection

@@ -124,7 +124,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._checks import check_in_range, check_nonnegative, check_positive
+from .._checks import check_in_range, check_positive
 
 __all__ = [
     "MAX_SENSOR_OFFSET",
