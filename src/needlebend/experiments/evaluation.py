@@ -114,32 +114,16 @@ from ..sensing.virtual_sensor import estimate_tip_deflection
 from .dataset import Dataset
 from .baselines import Baseline, arc, power_exponent, power_law, shape_errors
 from .evaluation_settings import MAX_SWEEP_DEPTHS, EvaluationSettings, measured_depths, settings_for
+from . import evaluation_results as _results
 from .evaluation_results import (BASELINE_METHODS, COMPARISON_COLUMNS, COMPARISON_METHODS, SHAPE_METHODS, ComparisonRow,
                                  Evaluation, Failure, Fig11, Fig11Insertion, Fig12, Fig12Row, ShapeRow, Skipped, Table2,
                                  ThresholdDepth, Transfer, TransferRow, VirtualSensorRow)
 from .measurement import measurement_errors
 from .metrics import PathErrors, errors_of_path, min_depth_below, summarize, table_one
 
-__all__ = [  # the settings and row types are re-exported: one import for a user
-    "MAX_SWEEP_DEPTHS",
-    "measured_depths",
-    "settings_for",
-    "COMPARISON_METHODS",
-    "ComparisonRow",
-    "Evaluation",
-    "EvaluationSettings",
-    "Failure",
-    "Fig11",
-    "Fig11Insertion",
-    "Fig12",
-    "Fig12Row",
-    "Table2",
-    "ThresholdDepth",
-    "Transfer",
-    "TransferRow",
-    "VirtualSensorRow",
-    "evaluate",
-    "reference_of",
+__all__ = [  # the settings and result types are re-exported: one import for a user
+    "MAX_SWEEP_DEPTHS", "measured_depths", "settings_for", "EvaluationSettings", *_results.__all__,
+    "evaluate", "reference_of",
 ]
 
 

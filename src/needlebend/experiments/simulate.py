@@ -20,17 +20,12 @@ r"""Simulated insertion experiments, written in the dataset format.
 
 Measurement hook
 ----------------
-The measured deflections come from a *measurement*: a callable
-``measure(insertion, rng, context) -> dict`` returning table columns (file
-units) — at least ``tip_deflection_mm``, optionally ``probe_deflection_mm``,
-further ``*_deflection_mm`` columns and image-path columns ``*_image``. A
-measurement may also have a method ``describe(preset, probe_plane_depth) ->
-dict`` whose entries replace or add blocks of ``metadata.json`` (e.g.
-``measurement``, ``images``). Two measurements are provided: :class:`NoisyTipMeasurement` (the default,
-:mod:`needlebend.experiments.tip_measurement`: the documented noise on the
-truth) and :class:`ImageMeasurement` (``needlebend simulate --images``,
-:mod:`needlebend.experiments.image_measurement`: rendered image sequences,
-tracked and segmented).
+The measured deflections come from a *measurement* ``measure(insertion, rng,
+context) -> dict`` of table columns; the hook, the default
+:class:`NoisyTipMeasurement` and its noise model are described in
+:mod:`needlebend.experiments.tip_measurement`, :class:`ImageMeasurement`
+(``needlebend simulate --images``) in
+:mod:`needlebend.experiments.image_measurement`.
 
 Sensor noise: N(0, 0.005 N) on the forces and N(0, 5·10⁻⁴ N·m) on the
 moment (the levels of :mod:`needlebend.sensing.synthetic`).

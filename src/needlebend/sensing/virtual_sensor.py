@@ -548,6 +548,17 @@ def _moments(m: LoadModel, exact: bool):
     return out
 
 
+def _forward_inputs(model, load_1, load_2, inserted_length, needle_length):
+    """The checked inputs of a forward-model call: (LoadModel, L, F_1, F_2, l_in)."""
+    m = _model(model)
+    L = check_positive("needle_length", needle_length, "m")
+    f1 = _finite_array("load_1", load_1)
+    f2 = _finite_array("load_2", load_2)
+    s = _inserted(inserted_length, L)
+    _within("inserted_length", s, 0.0, L)
+    return m, L, f1, f2, s
+
+
 def load_tip_deflection(
     load_1,
     load_2,
@@ -582,13 +593,8 @@ def load_tip_deflection(
     ndarray
         Tip deflection, m.
     """
-    m = _model(model)
-    L = check_positive("needle_length", needle_length, "m")
+    m, L, f1, f2, s = _forward_inputs(model, load_1, load_2, inserted_length, needle_length)
     ei = check_positive("flexural_rigidity", flexural_rigidity, "N·m²")
-    f1 = _finite_array("load_1", load_1)
-    f2 = _finite_array("load_2", load_2)
-    s = _inserted(inserted_length, L)
-    _within("inserted_length", s, 0.0, L)
     (w1, b1), (w2, b2) = _moments(m, exact_loads)
     return (f2 * _influence(L, s, w2, b2) - f1 * _influence(L, s, w1, b1)) / (6.0 * ei)
 
@@ -616,13 +622,8 @@ def base_reaction(load_1, load_2, inserted_length, *, model, needle_length: floa
     (ndarray, ndarray)
         F_R = F_1 − F_2 (N) and M_R = F_1(l_1 + c) − F_2(l_2 + c) (N·m).
     """
-    m = _model(model)
-    L = check_positive("needle_length", needle_length, "m")
+    m, L, f1, f2, s = _forward_inputs(model, load_1, load_2, inserted_length, needle_length)
     c = check_in_range("sensor_offset", sensor_offset, 0.0, MAX_SENSOR_OFFSET, "m", closed_low=True)
-    f1 = _finite_array("load_1", load_1)
-    f2 = _finite_array("load_2", load_2)
-    s = _inserted(inserted_length, L)
-    _within("inserted_length", s, 0.0, L)
     l1 = L - (1.0 - m.centroid_1) * s
     l2 = L - (1.0 - m.centroid_2) * s
     return f1 - f2, f1 * (l1 + c) - f2 * (l2 + c)
