@@ -124,3 +124,13 @@ def test_one_place_for_the_papers_needle_and_the_plot_backend():
                 backends.append(where)
     assert [w.split(":")[0] for w in needles] == ["src/needlebend/model/needle.py"], needles
     assert [b.split(":")[0] for b in backends] == ["src/needlebend/plotting.py"], backends
+
+
+def test_version_names_the_lumped_model_kernel(monkeypatch, capsys):
+    """``--version`` says which kernel the lumped model runs on (issue: compiled core with a fallback)."""
+    from needlebend.cli import main
+
+    monkeypatch.setenv("NEEDLEBEND_KERNEL", "python")
+    with pytest.raises(SystemExit):
+        main(["--version"])
+    assert capsys.readouterr().out.strip().endswith("(lumped-model kernel: python)")

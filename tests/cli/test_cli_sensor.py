@@ -191,8 +191,9 @@ def test_out_plot_and_table(files, tmp_path):
         ({"--length-mm": "inf"}, "--length-mm must be in (0, 10000] mm (got inf)"),
         ({"--r-in-mm": "0.65"}, "--r-in-mm must be in [0, 0.635) mm, the outer radius of 18 G (got 0.65)"),
         ({"--r-in-mm": "-1"}, "--r-in-mm must be a finite number >= 0 mm (got -1)"),
-        ({"--sensor-offset-mm": "x"}, "--sensor-offset-mm must be a finite number >= 0 mm (got 'x')"),
-        ({"--sensor-offset-mm": "-5"}, "--sensor-offset-mm must be a finite number >= 0 mm (got -5)"),
+        ({"--sensor-offset-mm": "x"}, "--sensor-offset-mm must be in [0, 1000] mm (got 'x')"),
+        ({"--sensor-offset-mm": "-5"}, "--sensor-offset-mm must be in [0, 1000] mm (got -5)"),
+        ({"--sensor-offset-mm": "1e308"}, "--sensor-offset-mm must be in [0, 1000] mm (got 1e308)"),
         ({"--length-mm": "50"}, "depth_mm at row "),  # the recording goes to 80 mm
     ],
 )

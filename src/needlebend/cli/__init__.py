@@ -16,8 +16,9 @@ __all__ = ["cli", "main", "version_text"]
 def version_text() -> str:
     """What ``needlebend --version`` prints."""
     from .. import __version__
+    from ..model.kernel import kernel_name
 
-    return f"needlebend, version {__version__}"
+    return f"needlebend, version {__version__} (lumped-model kernel: {kernel_name()})"
 
 
 def main(argv: list[str] | None = None) -> int:

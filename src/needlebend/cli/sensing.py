@@ -62,8 +62,8 @@ def _mapping(columns, canonical):
 @click.argument("recording", metavar="RECORDING.csv")
 @click.option("--model", "model", metavar="1|2|3", help="Load model of Lehmann et al. §II (1: two triangles, 2: triangle + tip, 3: uniform + tip).")
 @needle_options
-@click.option("--sensor-offset-mm", type=Number(nonneg=True, unit="mm"), default=0.0, show_default=True,
-              help="c: needle base to sensor origin, mm.")
+@click.option("--sensor-offset-mm", type=Number(0.0, 1000.0, unit="mm", closed_low=True), default=0.0, show_default=True,
+              help="c: needle base to sensor origin, mm (at most 1000 mm, the library's 1 m).")
 @click.option("--smooth", "smooth_window", type=Integer(0), default=None, metavar="WINDOW",
               help="Savitzky–Golay window (odd, samples) for force and moment; 0: no smoothing "
                    "[default: the odd window nearest to 0.1 s of samples].")
