@@ -548,6 +548,9 @@ def simulate_insertion(
     -------
     Insertion
     """
+    # Kept whole (~85 lines): one continuation in depth whose state (shape, contact points, the
+    # factorisation kept between steps) passes from each step to the next; split, it would be a
+    # bundle of functions passing that state around.
     st = settings or SolverSettings()
     if tip_force not in ("follower", "dead"):
         raise ValueError(f"tip_force must be 'follower' or 'dead' (got {tip_force!r})")

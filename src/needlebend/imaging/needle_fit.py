@@ -293,6 +293,8 @@ def fit_needle(
     entry to the first inlier (default the gap). Raises ValueError when
     no curve qualifies.
     """
+    # Kept whole (~90 lines): the sequential RANSAC loop, where each round's budget and the points it
+    # removes depend on the best curve so far; it reads as one algorithm.
     rng = np.random.default_rng(settings.seed)
     resid = float(settings.residual_px if residual_px is None else residual_px)
     remaining = np.arange(u.size)
