@@ -126,11 +126,18 @@ def test_one_place_for_the_papers_needle_and_the_plot_backend():
     assert [b.split(":")[0] for b in backends] == ["src/needlebend/plotting.py"], backends
 
 
-def test_version_names_the_lumped_model_kernel(monkeypatch, capsys):
-    """``--version`` says which kernel the lumped model runs on (issue: compiled core with a fallback)."""
-    from needlebend.cli import main
+def test_version_names_the_lumped_model_kernel():
+    """``--version`` says which kernel the lumped model runs on: python when told so, else numba if installed."""
+    code = "import sys\nfrom needlebend.cli import main\ntry:\n    main(['--version'])\nexcept SystemExit:\n    pass"
+    for wanted in ("python", None):
+        env = {k: v for k, v in os.environ.items() if k != "NEEDLEBEND_KERNEL"}
+        if wanted:
+            env["NEEDLEBEND_KERNEL"] = wanted
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+        kernel = out.strip().rsplit("(lumped-model kernel: ", 1)[1].rstrip(")")
+        if wanted:
+            assert kernel == "python"
+        else:  # numba is a declared dependency: installed, it is the kernel named
+            import importlib.util
 
-    monkeypatch.setenv("NEEDLEBEND_KERNEL", "python")
-    with pytest.raises(SystemExit):
-        main(["--version"])
-    assert capsys.readouterr().out.strip().endswith("(lumped-model kernel: python)")
+            assert kernel.startswith("numba") == (importlib.util.find_spec("numba") is not None)
