@@ -566,3 +566,17 @@ def test_identify_interval_is_drawn(capsys, tmp_path):
 )
 def test_identify_interval_bad_input(capsys, extra, option):
     assert_usage_error(capsys, ["identify", *G18, "--tip-load-n", Q, "--observe", "60:1.5", *extra], option)
+
+
+def test_identify_k1_mesh_scale_moves_the_stopping_point(capsys):
+    model = model_of()
+    base = ["identify", *G18, "--tip-load-n", Q, "--observe", "60:1.592"]
+    objs = {s: run_json(capsys, *base, "--k1-mesh-scale", s) for s in (0.25, 2.0)}
+    for s, obj in objs.items():
+        result = identify(model, Q, [(0.06, 1.592e-3)], k1_mesh_scale=s)
+        assert obj["k1"] == pytest.approx(result.k1, abs=1e-12) and obj["k0"] == pytest.approx(result.k0, rel=1e-12)
+        assert abs(model.tip_deflection(0.06, Q, obj["k0"], obj["k1"]) - 1.592e-3) <= 1e-5 * 1.592e-3
+    assert abs(objs[0.25]["k1"] - objs[2.0]["k1"]) > 0.1
+    assert run_json(capsys, *base)["k1"] == objs[0.25]["k1"]  # the default is 0.25
+    assert_usage_error(capsys, [*base, "--k1-mesh-scale", "0"], "--k1-mesh-scale")
+    assert_usage_error(capsys, [*base, "--k1-mesh-scale", "5"], "--k1-mesh-scale")

@@ -13,7 +13,7 @@ import math
 import click
 import numpy as np
 
-from ..model.identification import METHODS
+from ..model.identification import DEFAULT_K1_MESH_SCALE, MAX_K1_MESH_SCALE, METHODS
 from ..model.lumped import K1_RANGE, MAX_DEAD_LOAD, SCHEMES
 from .common import (
     Number,
@@ -171,12 +171,13 @@ def _path_table(title, depths, defl, band=None, interval=None):
     return table
 
 
-def _identify(model, q, observe, obs_mm, k1, method):
+def _identify(model, q, observe, obs_mm, k1, method, k1_mesh_scale):
     """:func:`needlebend.identify` on the --observe pairs; a refused observation is said with its flag, in mm."""
     from ..model.identification import ObservationError, identify
 
     try:
-        return identify(model, q, [(d / 1e3, v / 1e3) for d, v in obs_mm], k1=k1, method=method)
+        return identify(model, q, [(d / 1e3, v / 1e3) for d, v in obs_mm], k1=k1, method=method,
+                        k1_mesh_scale=k1_mesh_scale)
     except ObservationError as exc:
         d, v = obs_mm[exc.index]
         if exc.field == "depth":
@@ -198,6 +199,9 @@ def _identify(model, q, observe, obs_mm, k1, method):
 @click.option("--k1", type=_K1, help="Known tissue exponent k1 (then only k0 is fitted).")
 @click.option("--method", type=click.Choice(METHODS), default="auto", show_default=True,
               help="auto: root (one observation, k1 given), pattern-search (one, k1 free), least-squares (several).")
+@click.option("--k1-mesh-scale", type=Number(0.0, MAX_K1_MESH_SCALE), default=DEFAULT_K1_MESH_SCALE, show_default=True,
+              help="Pattern search, k1 free: k1 step per unit mesh (log10 k0 steps 1); sets where on the "
+                   "one-observation solution curve it stops, so the k1 it reports (docs/method.md §7).")
 @click.option("--predict-to-mm", type=Number(positive=True, unit="mm"),
               help="Predict the path to this depth, mm [default: 140 or the needle length].")
 @click.option("--step-mm", type=Number(positive=True, unit="mm"), default=5.0, show_default=True,
@@ -208,7 +212,7 @@ def _identify(model, q, observe, obs_mm, k1, method):
               help="Coverage of that interval, in (0, 1).")
 @click.option("--plot", type=str, help="Write a figure of the path (.png, .svg, .pdf).")
 @click.option("--force", is_flag=True, help="Replace an existing --plot file.")
-def identify_cmd(tip_load_n, observe, k1, method, predict_to_mm, step_mm, deflection_sd_mm, coverage, plot, force, as_json,
+def identify_cmd(tip_load_n, observe, k1, method, k1_mesh_scale, predict_to_mm, step_mm, deflection_sd_mm, coverage, plot, force, as_json,
                  from_path, use_depth_mm, plane_depth_mm, shape_path, axis_entry, axis_direction, reference_shape,
                  planarity_tolerance_mm, fit_tilt, **needle_opts):
     """Identify k0, k1 (and Q) from observed deflections, tracked frames or shapes, and predict the tip path."""
@@ -241,7 +245,7 @@ def identify_cmd(tip_load_n, observe, k1, method, predict_to_mm, step_mm, deflec
     else:
         q = tip_load_option(model, tip_load_n)
         obs_mm = [parse_pair("--observe", o, ":", "DEPTH_MM:DEFLECTION_MM, e.g. 80:3.2") for o in observe]
-        result = _identify(model, q, observe, obs_mm, k1, method)
+        result = _identify(model, q, observe, obs_mm, k1, method, k1_mesh_scale)
     interval = None
     if deflection_sd_mm is not None:
         lo, hi = result.tip_path_interval(depths / 1e3, deflection_sd_mm / 1e3, coverage)

@@ -113,6 +113,8 @@ class ObservationError(ValueError):
         super().__init__(message)
         self.index, self.field, self.low, self.high = index, field, low, high
 DEFAULT_K1_BOUNDS = (0.0, 4.0)
+DEFAULT_K1_MESH_SCALE = 0.25  # pattern search: k1 step per unit mesh (log10 k0 steps 1); picks the stopping point
+MAX_K1_MESH_SCALE = 4.0  # one step of 4 spans the default k1 bounds [0, 4]
 _LOG10_K0_SPAN = 12.0  # pattern-search / least-squares search ±12 decades about the start
 _FAMILY_SIZE = 41
 _ROOT_TOL = 1e-9  # largest |residual| / |observation| of a converged root solve
@@ -347,6 +349,8 @@ def identify(
     k1: float | None = None,
     method: str = "auto",
     k1_bounds: tuple[float, float] = DEFAULT_K1_BOUNDS,
+    *,
+    k1_mesh_scale: float = DEFAULT_K1_MESH_SCALE,
 ) -> Identification:
     """Identify the tissue parameters from observed tip deflections.
 
@@ -367,6 +371,13 @@ def identify(
         method, plus the parameter family), ``"least-squares"`` otherwise.
     k1_bounds : (float, float)
         Search range of k1 for the free-k1 methods and the family.
+    k1_mesh_scale : float
+        Pattern search with k1 free only: the k1 step per unit mesh, against
+        1 for log10 k0 (in (0, 4]; default 0.25). With one observation every
+        point of the curve k0(k1) fits exactly, so this step decides where on
+        that curve the search stops, and so the k1 it reports (Rossa et al.
+        Table II's k1 is such a stopping point) and the path it predicts.
+        It does not change how well the observation is met.
 
     Returns
     -------
@@ -379,6 +390,7 @@ def identify(
     if method not in METHODS:
         raise ValueError(f"method must be one of {list(METHODS)} (got {method!r})")
     lo, hi = _check_k1_bounds(k1_bounds)
+    k1_mesh_scale = check_in_range("k1_mesh_scale", k1_mesh_scale, 0.0, MAX_K1_MESH_SCALE)
     if k1 is not None:
         k1 = check_in_range("k1", k1, *K1_RANGE, closed_low=True)
     obs = _check_observations(model, q, observations, k1, (lo, hi))
@@ -392,7 +404,7 @@ def identify(
             raise ValueError("method 'root' needs exactly one observation and a given k1")
         return _identify_root(model, q, obs, k1, started)
     if method == "pattern-search":
-        return _identify_pattern_search(model, q, obs, k1, (lo, hi), started)
+        return _identify_pattern_search(model, q, obs, k1, (lo, hi), started, k1_mesh_scale)
     return _identify_least_squares(model, q, obs, k1, (lo, hi), started)
 
 
@@ -497,7 +509,7 @@ def _identify_root(model, q, obs, k1, started) -> Identification:
     )
 
 
-def _identify_pattern_search(model, q, obs, k1, k1_bounds, started) -> Identification:
+def _identify_pattern_search(model, q, obs, k1, k1_bounds, started, k1_mesh_scale) -> Identification:
     deepest = obs[np.argmax(obs[:, 0]), 0]
     evaluators: dict[float, list] = {}
 
@@ -519,7 +531,7 @@ def _identify_pattern_search(model, q, obs, k1, k1_bounds, started) -> Identific
         x0 = [log_k0, k1_start]
         lower = [log_k0 - _LOG10_K0_SPAN, k1_bounds[0]]
         upper = [log_k0 + _LOG10_K0_SPAN, k1_bounds[1]]
-        scale = [1.0, 0.25]
+        scale = [1.0, k1_mesh_scale]
     else:
         x0, lower, upper, scale = [log_k0], [log_k0 - _LOG10_K0_SPAN], [log_k0 + _LOG10_K0_SPAN], [1.0]
     if _kernel.active(400 * model.n_links * len(obs)):
