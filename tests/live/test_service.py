@@ -324,7 +324,7 @@ def test_depth_from_string_and_force_gives_virtual_sensor(truth):
         (["serve", "--gauge", "18", "--tip-load-n", "1.4", "--connect", "127.0.0.1:x"], "--connect"),
         (["serve", "--gauge", "18", "--tip-load-n", "1.4", "--connect", "1:2", "--listen", "3"], "together"),
         (["serve", "--gauge", "18", "--tip-load-n", "0"], "non-zero"),
-        (["serve", "--gauge", "18", "--tip-load-n", "600"], "--tip-load-n: must be in [-517.5, 517.5] N"),
+        (["serve", "--gauge", "18", "--tip-load-n", "600"], "--tip-load-n must be in [-517.5, 517.5] N"),
         (["serve", "--gauge", "18", "--tip-load-n", "1e308"], "--tip-load-n"),
         (["serve", "--gauge", "18", "--tip-load-n", "1.4", "--connect", ""], "--connect"),
         (["serve", "--gauge", "18", "--tip-load-n", "1.4", "--connect", "127.0.0.1:0"], "--connect: port"),

@@ -7,10 +7,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._checks import LengthError, _shown, check_in_range
 from ..imaging.transverse import TrackerSettings
-from ..model.lumped import LumpedModel
+from ..model.lumped import K1_RANGE, LumpedModel
 
 __all__ = ["DeviceNames", "LiveConfig"]
+
+
+def _length_error(template: str, **lengths) -> ValueError:
+    """A :class:`LengthError` (the CLI says it in mm); a ``got`` that is no number is shown as it is, in m."""
+    got = lengths.get("got")
+    if isinstance(got, (int, float)) and not isinstance(got, bool):
+        return LengthError(template, **lengths)
+    rest = {k: v for k, v in lengths.items() if k != "got"}
+    return ValueError(LengthError(template.replace("{got}", repr(got).replace("{", "{{").replace("}", "}}")), **rest).say())
 
 
 @dataclass(frozen=True)
@@ -172,12 +182,14 @@ class LiveConfig:
     flip_spacing: float = 10e-3
 
     def __post_init__(self):
+        if self.k1 is not None:
+            check_in_range("k1", self.k1, *K1_RANGE, closed_low=True)
         if not math.isfinite(self.tip_load) or self.tip_load == 0:
-            raise ValueError(f"tip_load must be finite and non-zero (got {self.tip_load!r})")
+            raise ValueError(f"tip_load must be finite and non-zero (got {_shown(self.tip_load)})")
         self.model.check_tip_load(self.tip_load)  # the model's bound, |Q| <= max_tip_load
         L = self.model.needle.length
         if not 0 < self.final_depth <= L:
-            raise ValueError(f"final_depth must be in (0, {L:g}] m, the needle length (got {self.final_depth!r})")
+            raise _length_error("final_depth must be in (0, {L}] {unit}, the needle length (got {got})", L=L, got=self.final_depth)
         if self.bend_axis not in ("x", "y"):
             raise ValueError(f"bend_axis must be 'x' or 'y' (got {self.bend_axis!r})")
         for name in ("bend_sign", "insertion_sign"):
@@ -195,24 +207,27 @@ class LiveConfig:
             raise ValueError(f"probe must be 'follow' or 'fixed' (got {self.probe!r})")
         if self.probe == "fixed":
             pd = self.probe_depth
-            if pd is None or not (isinstance(pd, (int, float)) and 0 < pd < L):
-                raise ValueError(f"probe_depth must be in (0, {L:g}) m with a fixed probe (got {pd!r})")
+            if pd is None:
+                raise ValueError("probe_depth is required with probe='fixed'")
+            if not (isinstance(pd, (int, float)) and 0 < pd < L):
+                raise _length_error("probe_depth must be in (0, {L}) {unit} with a fixed probe (got {got})", L=L, got=pd)
             if self.axis_px is None:
-                raise ValueError("axis_px (the unbent needle position in the image) is required with a fixed probe: "
+                raise ValueError("axis_px is required with probe='fixed' (the unbent needle position in the image): "
                                  "the needle is already bent when it reaches the plane")
             if self.fixed_model not in ("path-memory", "lumped"):
                 raise ValueError(f"fixed_model must be 'path-memory' or 'lumped' (got {self.fixed_model!r})")
         elif self.probe_depth is not None:
-            raise ValueError(f"probe_depth is only for a fixed probe (got {self.probe_depth!r} with probe='follow')")
+            raise ValueError(f"probe_depth needs probe='fixed' (got probe={self.probe!r})")
         if self.target_depth is not None and not (isinstance(self.target_depth, (int, float)) and 0 < self.target_depth <= L):
-            raise ValueError(f"target_depth must be in (0, {L:g}] m, the needle length (got {self.target_depth!r})")
+            raise _length_error("target_depth must be in (0, {L}] {unit}, the needle length (got {got})", L=L,
+                              got=self.target_depth)
         if not (math.isfinite(self.target_offset) and abs(self.target_offset) <= L):
-            raise ValueError(f"target_offset must be in [-{L:g}, {L:g}] m (got {self.target_offset!r})")
+            raise _length_error("target_offset must be in [-{L}, {L}] {unit} (got {got})", L=L, got=self.target_offset)
         if not (math.isfinite(self.flip_spacing) and 0 <= self.flip_spacing <= L):
-            raise ValueError(f"flip_spacing must be in [0, {L:g}] m (got {self.flip_spacing!r})")
+            raise _length_error("flip_spacing must be in [0, {L}] {unit} (got {got})", L=L, got=self.flip_spacing)
         sd = self.deflection_sd
         if sd is not None and not (isinstance(sd, (int, float)) and 0 < sd <= 0.01):
-            raise ValueError(f"deflection_sd must be in (0, 0.01] m (got {sd!r})")
+            raise _length_error("deflection_sd must be in (0, {hi}] {unit} (got {got})", hi=0.01, got=sd)
         for name, hi in (("depth_margin", L), ("start_motion", 0.01), ("static_depth", L)):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0 < v <= hi):

@@ -49,7 +49,7 @@ class LinkSpec:
     host : str
         Default 127.0.0.1 (loopback).
     port : int
-        PLUS's default OpenIGTLink port is 18944; 0 lets a server pick one.
+        PLUS's default OpenIGTLink port is 18944; 0 lets a server pick one (a client needs a real port).
     backoff_initial_s, backoff_max_s : float
         Client reconnect delay: doubles from the first to the second.
     """
@@ -65,6 +65,8 @@ class LinkSpec:
             raise ValueError(f"mode must be 'client' or 'server' (got {self.mode!r})")
         if not 0 <= int(self.port) <= 65535:
             raise ValueError(f"port must be in [0, 65535] (got {self.port})")
+        if self.mode == "client" and int(self.port) == 0:
+            raise ValueError("port must be in [1, 65535] to connect to (got 0)")
         if not 0 < self.backoff_initial_s <= self.backoff_max_s:
             raise ValueError("backoff must satisfy 0 < backoff_initial_s <= backoff_max_s")
 

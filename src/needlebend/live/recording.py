@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._checks import check_output_folder
 from ..imaging.io import ImageSequence, write_plus_metafile
 
 __all__ = ["Recorder", "Session", "read_session"]
@@ -35,7 +36,8 @@ class Recorder:
     Parameters
     ----------
     folder : path
-        Created; must not exist or be empty (nothing is overwritten).
+        Created; must not exist or be empty (nothing is overwritten):
+        :func:`needlebend._checks.check_output_folder` raises FileExistsError otherwise.
     record_images : bool
         Write each received IMAGE as ``images/NNNNNN.mha``.
     max_pending_images : int
@@ -53,8 +55,7 @@ class Recorder:
 
     def __init__(self, folder, record_images: bool = True, max_pending_images: int = 64, max_rows: int = 1_000_000):
         self.folder = Path(folder)
-        if self.folder.exists() and (not self.folder.is_dir() or any(self.folder.iterdir())):
-            raise ValueError(f"session folder {str(self.folder)!r} exists and is not empty; choose a new one")
+        check_output_folder("session folder", self.folder, create=False)  # new or empty: the one rule
         (self.folder / "images").mkdir(parents=True, exist_ok=True)
         self.record_images = record_images
         self.max_pending_images = int(max_pending_images)
