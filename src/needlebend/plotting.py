@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from .sensing.recordings import ForceTorqueRecording
     from .sensing.virtual_sensor import VirtualSensorResult
 
-__all__ = ["plt", "plot_identification", "plot_virtual_sensor"]
+__all__ = ["plt", "plot_identification", "plot_tip_load", "plot_virtual_sensor"]
 
 
 def plot_identification(
@@ -131,5 +131,58 @@ def plot_virtual_sensor(
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+# ---------------------------------------------------------------------- tip load and evaluation figures (figs2)
+def plot_tip_load(path: str | Path, recordings, summary) -> Path:
+    """Axial force against depth with the fitted cutting line, the exit and the plateau (Rossa et al. Fig. 10).
+
+    Per trial: the recorded force, the line P + b·d of eq. (15) over the
+    cutting window (dashed beyond it, from the entry to the exit), the exit
+    depth (vertical line) and the plateau F_2 from where it is averaged.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file (.png, .svg or .pdf).
+    recordings : sequence of AxialForceRecording
+        The (tared) recordings, in the order of ``summary.trials``.
+    summary : TipLoadSummary
+        Of :func:`needlebend.sensing.tip_load.identify_tip_load`.
+    """
+    if len(recordings) != summary.n_trials:
+        raise ValueError(f"recordings must be one per trial ({summary.n_trials}) (got {len(recordings)})")
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    for k, (rec, t) in enumerate(zip(recordings, summary.trials)):
+        c = f"C{k % 10}"
+        d = np.asarray(rec.depth) * 1e3
+        name = Path(t.source).name or f"trial {k + 1}"
+        ax.plot(d, rec.force, lw=0.6, color=c, alpha=0.45, label=f"{name}: Q = {t.transverse_load:.3f} N")
+        b = t.friction_per_length / 1e3  # N/mm
+        whole = np.array([0.0, t.exit_depth * 1e3])
+        ax.plot(whole, t.axial_force + b * whole, ls="--", lw=1.0, color=c, zorder=3)
+        lo, hi = (x * 1e3 for x in t.cutting_depths)
+        cut = np.array([lo, hi])
+        ax.plot(cut, t.axial_force + b * cut, lw=2.4, color=c, zorder=4,
+                label=f"cutting fit P + b·d: P = {t.axial_force:.3f} N, b = {b:.4f} N/mm")
+        ax.axvline(t.exit_depth * 1e3, color=c, ls=":", lw=1.0)
+        ax.hlines(t.plateau_force, t.plateau_start * 1e3, d.max(), colors=c, lw=2.4, linestyles="--", zorder=4)
+    ax.plot([], [], "k:", lw=1.0, label="exit (tip leaves the sample)")
+    ax.plot([], [], "k--", lw=2.4, label="plateau F_2 = b·d_1 (where it is averaged)")
+    ax.axhline(0, color="0.7", lw=0.5)
+    ax.set_xlabel("insertion depth [mm]")
+    ax.set_ylabel("axial force [N]")
+    ax.set_title(f"tip load (Rossa et al. Fig. 10): mean Q = {summary.transverse_load:.3f} N "
+                 f"over {summary.n_trials} trial{'s' if summary.n_trials > 1 else ''}", fontsize=9)
+    ax.grid(alpha=0.3)
+    top = max(float(np.max(r.force)) for r in recordings)
+    ax.set_ylim(top=1.05 * top + (0.1 + 0.1 * summary.n_trials) * abs(top))  # room for the legend above the curves
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
     plt.close(fig)
     return out

@@ -347,3 +347,16 @@ def test_tip_load_bad_recordings(files, text, expect):
     p = files["dir"] / "badaxial.csv"
     p.write_text(text)
     assert expect in fail(["tip-load", p, "--thickness-mm", "20"])
+
+
+def test_tip_load_plot_written_and_never_overwritten_without_force(files):
+    fig = files["dir"] / "figs" / "tipload.png"
+    args = ["tip-load", *files["axial"], "--thickness-mm", "20", "--plot", fig]
+    text = ok(args)
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and "plot" in text
+    stamp = fig.stat().st_mtime_ns
+    assert "--plot must be a new file, or pass --force to replace it" in fail(args)
+    assert fig.stat().st_mtime_ns == stamp
+    ok([*args, "--force", "--json"])
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "--plot must end in .png, .svg or .pdf" in fail([*args[:-1], files["dir"] / "t.txt"])

@@ -158,3 +158,19 @@ def test_trials_mean_and_std_as_table_i():
     assert math.isnan(one.transverse_load_std)
     with pytest.raises(ValueError, match="at least one trial"):
         tl.identify_tip_load([], thickness=0.02, bevel_angle=BETA)
+
+
+def test_trial_reports_the_windows_it_averaged_over():
+    # The windows the trial reports (drawn by ``tip-load --plot``) are the ones its numbers come from:
+    # averaging the recording over them again gives F_2 and P back.
+    rec = synthetic_axial_recording(axial_force=0.6, friction_per_length=9.0, seed=3)
+    t = tl.identify_trial(rec.depth, rec.force, thickness=0.02, bevel_angle=BETA, cutting_window=(0.3, 0.8))
+    d, f = np.asarray(rec.depth), np.asarray(rec.force)
+    assert t.exit_depth < t.plateau_start < d.max()
+    assert np.mean(f[d >= t.plateau_start]) == pytest.approx(t.plateau_force, rel=1e-12)
+    lo, hi = t.cutting_depths
+    assert (lo, hi) == pytest.approx((0.3 * t.exit_depth, 0.8 * t.exit_depth), rel=1e-12)
+    cut = (d >= lo) & (d <= hi)
+    assert np.mean(f[cut] - t.friction_per_length * d[cut]) == pytest.approx(t.axial_force, rel=1e-12)
+    given_exit = tl.identify_trial(rec.depth, rec.force, thickness=0.02, bevel_angle=BETA, exit_depth=0.021)
+    assert given_exit.plateau_start == pytest.approx(0.021 + 0.25 * 0.02, rel=1e-12)

@@ -4,7 +4,7 @@
 
     needlebend virtual-sensor RECORDING.csv --model 1|2|3 --gauge 18 --length-mm 200 \\
         --sensor-offset-mm 0 [--smooth WINDOW|0] [--exact-loads] [--json] [--out result.csv] [--plot fig.png]
-    needlebend tip-load AXIAL.csv [AXIAL2.csv ...] --thickness-mm 20 --bevel-deg 20 [--json]
+    needlebend tip-load AXIAL.csv [AXIAL2.csv ...] --thickness-mm 20 --bevel-deg 20 [--json] [--plot fig.png]
 
 Lengths are in mm, forces in N and moments in N·m on the command line, as in
 the CSV layouts of :mod:`needlebend.sensing.recordings`; everything is SI inside.
@@ -250,7 +250,11 @@ def _print_virtual_sensor(run, m, exact, needle, c, s_min, out, plot):
 @click.option("--tare/--no-tare", default=None, help="Remove the mean of the samples before contact (default: if there are any).")
 @click.option("--column", "columns", multiple=True, metavar="NAME=HEADER[*SCALE]", help="Map a canonical column to the file's header.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def tip_load_cmd(recordings, thickness_mm, bevel_deg, exit_depth_mm, plateau_margin_mm, flip_force, tare, columns, as_json):
+@click.option("--plot", "plot_path", default=None, metavar="fig.png",
+              help="Plot the force curves with the fitted cutting line, exit and plateau (Rossa et al. Fig. 10).")
+@click.option("--force", "overwrite", is_flag=True, help="Replace an existing --plot file.")
+def tip_load_cmd(recordings, thickness_mm, bevel_deg, exit_depth_mm, plateau_margin_mm, flip_force, tare, columns, as_json,
+                 plot_path, overwrite):
     """Transverse tip load Q from axial force through a thin sample (Rossa et al. §V-C, eq. 15)."""
     from ..sensing.pipeline import prepare_axial
     from ..sensing.recordings import AXIAL_COLUMNS, read_axial_force_csv
@@ -265,6 +269,7 @@ def tip_load_cmd(recordings, thickness_mm, bevel_deg, exit_depth_mm, plateau_mar
     exit_d = None if exit_depth_mm is None else exit_depth_mm / 1e3
     margin = None if plateau_margin_mm is None else plateau_margin_mm / 1e3
     mapping = _mapping(columns, AXIAL_COLUMNS)
+    plot = output_file("--plot", plot_path, overwrite, PLOT_SUFFIXES, recordings)
     recs, tares = [], []
     for path in recordings:
         rec = library(lambda: read_axial_force_csv(path, columns=mapping))
@@ -277,6 +282,10 @@ def tip_load_cmd(recordings, thickness_mm, bevel_deg, exit_depth_mm, plateau_mar
         )
     )
     std = summary.transverse_load_std
+    if plot is not None:
+        from ..plotting import plot_tip_load
+
+        plot_tip_load(plot, recs, summary)
     if as_json:
         obj = {
             "friction_n_per_mm": summary.friction_per_length / 1e3,
@@ -325,6 +334,8 @@ def tip_load_cmd(recordings, thickness_mm, bevel_deg, exit_depth_mm, plateau_mar
     res.add_row("axial force P [N]", f"{summary.axial_force:.3f}")
     res.add_row("transverse load Q [N]", f"{summary.transverse_load:.3f}")
     res.add_row("Q standard dev. σ [N]", "—" if math.isnan(std) else f"± {std:.3f}")
+    if plot is not None:
+        res.add_row("plot", str(plot))
     con.print(res)
 
 

@@ -90,6 +90,10 @@ class TipLoadTrial:
     transverse_load : float
         Q = P/tan β, N.
     source : str
+    plateau_start : float
+        Depth from which F_2 is averaged, m.
+    cutting_depths : (float, float)
+        Depths between which P is averaged (the cutting window), m.
     """
 
     friction_per_length: float
@@ -100,6 +104,8 @@ class TipLoadTrial:
     axial_force_spread: float
     transverse_load: float
     source: str = ""
+    plateau_start: float = math.nan
+    cutting_depths: tuple = (math.nan, math.nan)
 
 
 @dataclass(frozen=True)
@@ -430,6 +436,8 @@ def identify_trial(
         axial_force_spread=float(p_d.std()),
         transverse_load=p / math.tan(beta),
         source=source,
+        plateau_start=float(start),
+        cutting_depths=(lo * x_exit, hi * x_exit),
     )
 
 
