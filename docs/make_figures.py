@@ -15,7 +15,7 @@ import numpy as np
 
 import needlebend as nb
 from needlebend.model import elastica
-from needlebend.plotting import plot_identification
+from needlebend.plotting import plot_free_space_vs_mass, plot_identification, plot_tissue_parameters
 
 IMG = Path(__file__).parent / "img"
 NEEDLE = nb.PAPER_NEEDLE  # the paper's 18 G needle, L = 200 mm
@@ -100,8 +100,18 @@ def demo_figure():
     )
 
 
+def paper_figures():
+    """Rossa et al. Fig. 3 (free space vs hung mass, against the elastica) and Fig. 5 (k0, k1 on the tip path)."""
+    fs = plot_free_space_vs_mass(IMG / "free_space_mass.png")
+    for scheme, v in fs.lumped.items():
+        rel = np.abs(v[1:] / fs.elastica[1:] - 1).max()
+        print(f"free space, {fs.n_links} links, scheme {scheme}: max |relative error| vs elastica {rel * 100:.3g} %")
+    plot_tissue_parameters(IMG / "tissue_parameters.png")
+
+
 if __name__ == "__main__":
     IMG.mkdir(exist_ok=True)
+    paper_figures()
     convergence()
     continuity()
     demo_figure()

@@ -8,6 +8,7 @@ the commands that draw import it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -16,13 +17,19 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from scipy.constants import g as STANDARD_GRAVITY  # noqa: E402
+
+from .model import elastica  # noqa: E402
+from .model.lumped import LumpedModel  # noqa: E402
+from .model.needle import PAPER_NEEDLE, Needle  # noqa: E402
 
 if TYPE_CHECKING:
     from .model.identification import Identification
     from .sensing.recordings import ForceTorqueRecording
     from .sensing.virtual_sensor import VirtualSensorResult
 
-__all__ = ["plt", "plot_identification", "plot_tip_load", "plot_virtual_sensor"]
+__all__ = ["plt", "plot_identification", "plot_tip_load", "plot_virtual_sensor", "plot_free_space_vs_mass",
+           "plot_tissue_parameters", "FreeSpaceFigure", "TissueParameterFigure"]
 
 
 def plot_identification(
@@ -186,3 +193,138 @@ def plot_tip_load(path: str | Path, recordings, summary) -> Path:
     fig.savefig(out)
     plt.close(fig)
     return out
+
+
+# ---------------------------------------------------------------------- the model figures of Rossa et al. (figs1)
+@dataclass(frozen=True)
+class FreeSpaceFigure:
+    """What :func:`plot_free_space_vs_mass` drew: hung masses (g) and tip deflections (m) per curve."""
+
+    path: Path
+    masses_g: np.ndarray
+    elastica: np.ndarray
+    lumped: dict  # scheme -> tip deflection per mass, m
+    n_links: int
+
+
+def plot_free_space_vs_mass(
+    path: str | Path,
+    *,
+    needle: Needle = PAPER_NEEDLE,
+    masses_g=None,
+    n_links: int = 50,
+    schemes=("paper", "hencky"),
+) -> FreeSpaceFigure:
+    """Free-space tip deflection against hung mass: lumped model vs the elastica (Rossa et al. Fig. 3).
+
+    The mass m hangs at the tip (a dead load P = m·g normal to the unbent
+    needle, Rossa et al. §II, eqs. 1–3); the lumped model with ``n_links``
+    joints (the paper's 50) is drawn beside the exact large-deflection
+    elastica (:func:`needlebend.model.elastica.dead_load_cantilever`).
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file (.png, .svg or .pdf).
+    needle : Needle
+        Default: the papers' 18 G needle.
+    masses_g : array_like, optional
+        Hung masses, g, >= 0 (default 0 … 100 g in 5 g steps).
+    n_links : int
+        Number of links of the lumped model.
+    schemes : sequence of str
+        Joint schemes of the lumped model to draw.
+    """
+    masses_g = np.arange(0.0, 100.1, 5.0) if masses_g is None else np.asarray(masses_g, dtype=float)
+    loads = masses_g * 1e-3 * STANDARD_GRAVITY
+    ei, length = needle.flexural_rigidity, needle.length
+    exact = np.array([elastica.dead_load_cantilever(p, length, ei)[0] if p > 0 else 0.0 for p in loads])
+    lumped = {}
+    for scheme in schemes:
+        m = LumpedModel(needle, n_links, scheme)
+        lumped[scheme] = np.array([m.free_space_deflection(p).tip_deflection if p > 0 else 0.0 for p in loads])
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    ax.plot(masses_g, exact * 1e3, "k-", lw=2.5, alpha=0.35, label="elastica (exact)")
+    for (scheme, v), marker in zip(lumped.items(), ("o", "s", "^")):
+        ax.plot(masses_g, v * 1e3, marker, ms=4, mfc="none", label=f"lumped model, {n_links} links, scheme {scheme}")
+    ax.plot(masses_g, loads * length**3 / (3 * ei) * 1e3, "k:", lw=1, label="linear beam theory, PL³/3EI")
+    ax.set_xlabel("hung mass [g]")
+    ax.set_ylabel("tip deflection [mm]")
+    ax.set_ylim(0, 1.2e3 * max(exact.max(), 1e-6))
+    ax.set_title(f"free space, L = {length * 1e3:g} mm, EI = {ei:.4g} N·m²", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out)
+    plt.close(fig)
+    return FreeSpaceFigure(out, masses_g, exact, lumped, n_links)
+
+
+@dataclass(frozen=True)
+class TissueParameterFigure:
+    """What :func:`plot_tissue_parameters` drew: depths (m) and one tip path (m) per k0 and per k1."""
+
+    path: Path
+    depths: np.ndarray
+    k0_paths: dict  # k0 -> tip deflection per depth at k1 = k1_fixed
+    k1_paths: dict  # k1 -> tip deflection per depth at k0 = k0_fixed
+    k0_fixed: float
+    k1_fixed: float
+    tip_load: float
+
+
+def plot_tissue_parameters(
+    path: str | Path,
+    *,
+    model: LumpedModel | None = None,
+    tip_load: float = 1.0,
+    depth: float = 0.14,
+    k0s=(250.0, 500.0, 1000.0, 2000.0, 4000.0),
+    k1s=(0.5, 1.0, 1.5, 2.0, 2.5),
+    k0_fixed: float = 1000.0,
+    k1_fixed: float = 1.5,
+) -> TissueParameterFigure:
+    """Influence of k0 and k1 (eq. 11) on the tip path (after Rossa et al. Fig. 5).
+
+    Two families of tip paths v(d), d in [0, ``depth``], under the follower
+    tip load Q (eq. 10; the paper's Fig. 5 uses Q = 1 N, 140 mm, 18 G): left,
+    k0 varies at k1 = ``k1_fixed``; right, k1 varies at k0 = ``k0_fixed``. A
+    larger k0 stiffens the tissue (less deflection); the tissue term grows as
+    s^k1 with the embedded length s < 1 m, so a larger k1 makes it smaller and
+    the deflection larger (Rossa et al. §III).
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file (.png, .svg or .pdf).
+    model : LumpedModel, optional
+        Default: the papers' 18 G needle, 50 links, scheme "hencky".
+    tip_load : float
+        Q, N.
+    depth : float
+        Deepest insertion depth drawn, m.
+    k0s, k1s : sequence of float
+        The two families; k0 in N·m^(1−k1)/rad.
+    k0_fixed, k1_fixed : float
+        The parameter held while the other varies.
+    """
+    model = LumpedModel(PAPER_NEEDLE, 50, "hencky") if model is None else model
+    depths = np.linspace(0.0, depth, 141)
+    k0_paths = {float(k0): model.tip_deflection(depths, tip_load, float(k0), k1_fixed) for k0 in k0s}
+    k1_paths = {float(k1): model.tip_deflection(depths, tip_load, k0_fixed, float(k1)) for k1 in k1s}
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(9.0, 3.8), dpi=120, sharey=True)
+    for ax, paths, name, fixed in ((ax0, k0_paths, "k0", f"k1 = {k1_fixed:g}"),
+                                   (ax1, k1_paths, "k1", f"k0 = {k0_fixed:g} N·m^(1−k1)/rad")):
+        for value, v in paths.items():
+            ax.plot(depths * 1e3, v * 1e3, label=f"{name} = {value:g}")
+        ax.set_title(f"{name} varies, {fixed}", fontsize=9)
+        ax.set_xlabel("insertion depth [mm]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left")
+    ax0.set_ylabel(f"tip deflection [mm], Q = {tip_load:g} N")
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out)
+    plt.close(fig)
+    return TissueParameterFigure(out, depths, k0_paths, k1_paths, float(k0_fixed), float(k1_fixed), float(tip_load))
