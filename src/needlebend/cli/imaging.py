@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING
 import click
 import numpy as np
 
-from .common import emit_json, in_range, output_file, parse_numbers, plural, reword
+from .common import Number, emit_json, in_range, library, output_file, parse_numbers, plural, reword
 from .observations import segment_csv_options, segment_output, track_us_csv_options, tracked_output
 
 if TYPE_CHECKING:
@@ -131,63 +131,47 @@ def _num(x, fmt="{:.3f}"):
 
 
 # ---------------------------------------------------------------------- track-us
-@click.command("track-us")
-@click.argument("frames", nargs=-1, required=True, type=click.Path(dir_okay=True, path_type=Path))
-@click.option("--pixel-spacing-mm", "spacing_text", help="Pixel size, mm: S or X,Y (default: from the file).")
-@click.option("--start-px", "start_text", help="Needle position in the first frame, X,Y pixels (default: automatic).")
-@click.option("--needle-radius-mm", type=float, default=0.635, show_default=True, help="Outer needle radius, mm.")
-@click.option("--roi", "roi_text", help="Region of interest X0,Y0,X1,Y1 px (X1, Y1 exclusive): frames are cut to it first.")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-@click.option("--overlay", "overlay_dir", type=click.Path(path_type=Path), help="Folder for overlay PNGs (ROI and found point).")
-@click.option("--force", is_flag=True, help="Replace existing overlay files (and --csv).")
-@track_us_csv_options
-def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, roi_text, as_json, overlay_dir, force, csv_path,
-                 depth_transform, depth_direction):
-    """Track the needle's cross-section through transverse ultrasound FRAMES (images, video, DICOM, PLUS)."""
-    from ..imaging.region import check_tracking_window, track_in_roi
-    from ..imaging.transverse import track
+_TRACK_FLAGS = {"start_px": "--start-px"}
 
-    spacing_mm = _spacing_mm("--pixel-spacing-mm", spacing_text)
-    start = _pair("--start-px", start_text)
-    roi = _roi(roi_text)
-    _in_range("--needle-radius-mm", needle_radius_mm, 0.0, MAX_RADIUS_MM, "mm")
-    csv_out = output_file("--csv", csv_path, force, (".csv",), frames) if csv_path is not None else None
-    seq = _read(frames)
-    spacing_m, source = _resolve_spacing_m("--pixel-spacing-mm", spacing_mm, seq)
-    rows, cols = seq.shape
-    if start is not None and not (0 <= start[0] <= cols - 1 and 0 <= start[1] <= rows - 1):
-        raise click.UsageError(
-            f"--start-px must be inside the image, x in [0, {cols - 1}] and y in [0, {rows - 1}] px (got {start_text})"
-        )
+
+def _overlay_targets(overlay_dir, n_frames: int, frames, force: bool) -> list[Path]:
+    """The overlay PNGs to write (none without ``--overlay``), checked before any work."""
+    if overlay_dir is None:
+        return []
+    if overlay_dir.exists() and not overlay_dir.is_dir():
+        raise click.UsageError(f"--overlay {str(overlay_dir)!r} is a file; give a folder")
+    targets = [overlay_dir / f"overlay_{i:04d}.png" for i in range(n_frames)]
+    inputs = {Path(p).resolve() for p in frames if Path(p).exists()}
+    for t in targets:
+        if t.exists() and t.resolve() in inputs:
+            raise click.UsageError(f"--overlay would replace the input {str(t)!r}; choose another folder")
+    existing = [t for t in targets if t.exists()]
+    if existing and not force:
+        raise click.UsageError(f"--overlay {str(existing[0])!r} exists; pass --force to replace it")
+    return targets
+
+
+def _track(seq, spacing_m, radius_m, start, roi):
+    """:func:`~needlebend.imaging.transverse.track` (or in the ROI), its rules' errors said with the flags."""
+    from ..imaging.region import check_tracking_window, track_in_roi
+    from ..imaging.transverse import check_start_px, track
+
+    if start is not None:
+        library(lambda: check_start_px(start, seq.shape), _TRACK_FLAGS)
     try:
-        check_tracking_window(needle_radius_mm * 1e-3, spacing_m, seq.shape)
+        check_tracking_window(radius_m, spacing_m, seq.shape)
     except ValueError as exc:
         raise click.UsageError(f"{exc} (--pixel-spacing-mm, --needle-radius-mm)") from None
-    targets = []
-    if overlay_dir is not None:
-        if overlay_dir.exists() and not overlay_dir.is_dir():
-            raise click.UsageError(f"--overlay {str(overlay_dir)!r} is a file; give a folder")
-        targets = [overlay_dir / f"overlay_{i:04d}.png" for i in range(seq.n_frames)]
-        inputs = {Path(p).resolve() for p in frames if Path(p).exists()}
-        for t in targets:
-            if t.exists() and t.resolve() in inputs:
-                raise click.UsageError(f"--overlay would replace the input {str(t)!r}; choose another folder")
-        existing = [t for t in targets if t.exists()]
-        if existing and not force:
-            raise click.UsageError(f"--overlay {str(existing[0])!r} exists; pass --force to replace it")
     try:
         if roi is None:
-            result = track(seq.frames, spacing_m, needle_radius_mm * 1e-3, start_px=start, origin_m=seq.origin_m)
-        else:
-            result = track_in_roi(seq.frames, spacing_m, roi, needle_radius_m=needle_radius_mm * 1e-3, start_px=start,
-                                  origin_m=seq.origin_m)
+            return track(seq.frames, spacing_m, radius_m, start_px=start, origin_m=seq.origin_m)
+        return track_in_roi(seq.frames, spacing_m, roi, needle_radius_m=radius_m, start_px=start, origin_m=seq.origin_m)
     except ValueError as exc:
         raise click.UsageError(f"{seq.source}: {str(exc).splitlines()[0]}") from None
 
-    if targets:
-        _write_track_overlays(seq, result, targets, overlay_dir, needle_radius_mm * 1e-3 / np.asarray(spacing_m))
 
-    tracked = tracked_output(seq, result, csv_out, depth_transform, depth_direction)  # depth, signed deflection
+def _track_records(seq, result, tracked) -> list[dict]:
+    """One JSON-ready record per frame (mm; None where the needle was not found)."""
     defl = result.deflection_m
     records = []
     for i in range(seq.n_frames):
@@ -206,18 +190,11 @@ def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, roi_text, a
         if seq.timestamps_s is not None:
             rec["time_s"] = _num(seq.timestamps_s[i], "{:.6f}")
         records.append(rec)
-    out = {
-        "frames": records,
-        "axis_mm": [_num(v * 1e3) for v in result.axis_m],
-        "pixel_spacing_mm": [_num(v * 1e3, "{:.6g}") for v in spacing_m],
-        "spacing_from": source,
-        "found_fraction": _num(float(np.mean(result.found))),
-        "source": seq.source,
-        "depth_from": tracked.depth_from,
-    }
-    if as_json:
-        emit_json(out)
-        return
+    return records
+
+
+def _print_track(seq, result, tracked, records, spacing_m, source, csv_out, targets, overlay_dir) -> None:
+    """The rich summary lines and the per-frame table."""
     lines = [
         f"[bold]{plural(seq.n_frames, 'frame')}[/bold] from {seq.source}; pixel {spacing_m[0] * 1e3:g} x {spacing_m[1] * 1e3:g} mm ({source});"
         f" needle found in {int(result.found.sum())} of {seq.n_frames}",
@@ -240,6 +217,47 @@ def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, roi_text, a
         rows_out = [row + (fmt(r["depth_mm"]), fmt(r["deflection_mm"])) for row, r in zip(rows_out, records)]
         columns += ["depth mm", "deflection mm"]
     _echo(rows_out, "needle cross-section per frame", columns, lines)
+
+
+@click.command("track-us")
+@click.argument("frames", nargs=-1, required=True, type=click.Path(dir_okay=True, path_type=Path))
+@click.option("--pixel-spacing-mm", "spacing_text", help="Pixel size, mm: S or X,Y (default: from the file).")
+@click.option("--start-px", "start_text", help="Needle position in the first frame, X,Y pixels (default: automatic).")
+@click.option("--needle-radius-mm", type=Number(0.0, MAX_RADIUS_MM, unit="mm"), default=0.635, show_default=True,
+              help="Outer needle radius, mm.")
+@click.option("--roi", "roi_text", help="Region of interest X0,Y0,X1,Y1 px (X1, Y1 exclusive): frames are cut to it first.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--overlay", "overlay_dir", type=click.Path(path_type=Path), help="Folder for overlay PNGs (ROI and found point).")
+@click.option("--force", is_flag=True, help="Replace existing overlay files (and --csv).")
+@track_us_csv_options
+def track_us_cmd(frames, spacing_text, start_text, needle_radius_mm, roi_text, as_json, overlay_dir, force, csv_path,
+                 depth_transform, depth_direction):
+    """Track the needle's cross-section through transverse ultrasound FRAMES (images, video, DICOM, PLUS)."""
+    spacing_mm = _spacing_mm("--pixel-spacing-mm", spacing_text)
+    start = _pair("--start-px", start_text)
+    roi = _roi(roi_text)
+    csv_out = output_file("--csv", csv_path, force, (".csv",), frames) if csv_path is not None else None
+    seq = _read(frames)
+    spacing_m, source = _resolve_spacing_m("--pixel-spacing-mm", spacing_mm, seq)
+    radius_m = needle_radius_mm * 1e-3
+    targets = _overlay_targets(overlay_dir, seq.n_frames, frames, force)
+    result = _track(seq, spacing_m, radius_m, start, roi)
+    if targets:
+        _write_track_overlays(seq, result, targets, overlay_dir, radius_m / np.asarray(spacing_m))
+    tracked = tracked_output(seq, result, csv_out, depth_transform, depth_direction)  # depth, signed deflection
+    records = _track_records(seq, result, tracked)
+    if as_json:
+        emit_json({
+            "frames": records,
+            "axis_mm": [_num(v * 1e3) for v in result.axis_m],
+            "pixel_spacing_mm": [_num(v * 1e3, "{:.6g}") for v in spacing_m],
+            "spacing_from": source,
+            "found_fraction": _num(float(np.mean(result.found))),
+            "source": seq.source,
+            "depth_from": tracked.depth_from,
+        })
+        return
+    _print_track(seq, result, tracked, records, spacing_m, source, csv_out, targets, overlay_dir)
 
 
 def _write_track_overlays(seq, result, targets, folder: Path, r_px):

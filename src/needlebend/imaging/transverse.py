@@ -58,6 +58,7 @@ from .._checks import check_in_range, check_positive
 from .echoes import _candidates, _Candidate, _ncc, _stretch, _template_box
 
 __all__ = [
+    "check_start_px",
     "TrackerSettings",
     "Track",
     "TrackPoint",
@@ -338,7 +339,8 @@ def _validate_frames(frames) -> np.ndarray:
     return arr
 
 
-def _check_start(start_px, shape) -> np.ndarray:
+def check_start_px(start_px, shape) -> np.ndarray:
+    """``start_px`` (x, y) as floats, or ValueError unless it is finite and inside an image of ``shape`` (rows, cols)."""
     p = np.asarray(start_px, dtype=float)
     if p.shape != (2,) or not np.all(np.isfinite(p)):
         raise ValueError(f"start_px must be (x, y) finite pixels (got {start_px!r})")
@@ -444,7 +446,7 @@ class Tracker:
         if self._start is None:
             self._pred = np.asarray(find_needle(frame, self.needle_radius_m, self.spacing), dtype=float)
         else:
-            self._pred = _check_start(self._start, (rows, cols)).astype(float)
+            self._pred = check_start_px(self._start, (rows, cols)).astype(float)
         self._shape = (rows, cols)
 
     def update(self, frame) -> TrackPoint:
@@ -605,7 +607,7 @@ def track_centroid(
     spacing = _spacing_pair(pixel_spacing_m)
     origin = np.asarray(origin_m, dtype=float)
     half = roi_half_size_px(needle_radius_m, spacing, roi_radii)
-    pred = _check_start(start_px, (rows, cols))
+    pred = check_start_px(start_px, (rows, cols))
     x_px, y_px = np.empty(n), np.empty(n)
     rois = np.zeros((n, 4), dtype=int)
     for j in range(n):
