@@ -393,3 +393,53 @@ def test_too_few_depths_is_said(tmp_path):
                                                 for i in (1, 2)])
     ev = evaluate(dataset.load(root), EvaluationSettings(sweep_start=0.07, sweep_stop=0.07, sweep_step=0.005))
     assert "too few depths" in ev.skipped_reason("fig12") and "Fig. 12 needs 2" in ev.skipped_reason("fig12")
+
+
+def test_virtual_sensor_curves_are_the_mean_over_insertions(gelatin):
+    # Lehmann et al. Fig. 3: recomputed here independently from the dataset and the virtual sensor
+    from needlebend.sensing.recordings import savgol
+    from needlebend.sensing.virtual_sensor import estimate_tip_deflection
+
+    ds, ev = gelatin
+    c = ev.virtual_sensor_curves
+    assert c is not None and c.n == len(ds.insertions) and len(c.estimates) == 3
+    at = 0.1  # m, inside every insertion
+    truth = np.mean([np.interp(at, i.depth, i.true_tip_deflection) for i in ds.insertions])
+    assert np.interp(at, c.depth, c.reference) == pytest.approx(truth, rel=1e-3)
+    w = ev.settings.smoothing_window
+    for m in (1, 2, 3):
+        est = [estimate_tip_deflection(savgol(i.force_y, w, 2), savgol(i.moment_x, w, 2), i.depth, model=m,
+                                       needle_length=ds.needle.length, flexural_rigidity=ds.needle.flexural_rigidity,
+                                       sensor_offset=ds.sensor_offset).tip_deflection for i in ds.insertions]
+        expect = np.mean([np.interp(at, i.depth, e) for i, e in zip(ds.insertions, est)])
+        assert np.interp(at, c.depth, c.estimates[m - 1]) == pytest.approx(expect, rel=1e-3)
+    assert np.nanmax(np.abs(c.reference - c.estimates[2])) < 2e-3  # model 3 follows the truth (Table I bound)
+
+
+def test_fig11_stiffness_only_for_joints_ever_in_tissue(gelatin):
+    ds, ev = gelatin
+    f = ev.fig11
+    deepest = max(i.depth.max() for i in ds.insertions)
+    assert f.tissue_depth == pytest.approx(min(deepest, ds.needle.length))
+    s = f.joint_arc_from_tip
+    ell = ds.needle.length / s.size
+    assert f.joints_in_tissue[s < f.tissue_depth - ell].all()  # wholly inside
+    assert not f.joints_in_tissue[s > f.tissue_depth + ell].any()  # never reached
+    assert 0 < f.joints_in_tissue.sum() < s.size
+
+
+def test_report_draws_lehmann_fig3_and_says_where_fig11_stops(gelatin, tmp_path):
+    _, ev = gelatin
+    out = write_report(ev, tmp_path / "rep")
+    for name in ("fig3_virtual_sensor.png", "fig3_virtual_sensor.svg"):
+        assert (out / name).stat().st_size > 0
+    md = (out / "report.md").read_text()
+    assert "](fig3_virtual_sensor.png)" in md
+    n_in = int(ev.fig11.joints_in_tissue.sum())
+    assert f"the {n_in} of {ev.fig11.joints_in_tissue.size} joints ever in tissue" in md
+    assert f"d = {ev.fig11.tissue_depth * 1e3:g} mm" in md
+    from dataclasses import replace
+
+    bare = write_report(replace(ev, virtual_sensor_curves=None), tmp_path / "bare")
+    assert not (bare / "fig3_virtual_sensor.png").exists()
+    assert "fig3_virtual_sensor" not in (bare / "report.md").read_text()

@@ -117,7 +117,7 @@ from .evaluation_settings import MAX_SWEEP_DEPTHS, EvaluationSettings, measured_
 from . import evaluation_results as _results
 from .evaluation_results import (BASELINE_METHODS, COMPARISON_COLUMNS, COMPARISON_METHODS, SHAPE_METHODS, ComparisonRow,
                                  Evaluation, Failure, Fig11, Fig11Insertion, Fig12, Fig12Row, ShapeRow, Skipped, Table2,
-                                 ThresholdDepth, Transfer, TransferRow, VirtualSensorRow)
+                                 ThresholdDepth, Transfer, TransferRow, VirtualSensorCurves, VirtualSensorRow)
 from .measurement import measurement_errors
 from .metrics import PathErrors, errors_of_path, min_depth_below, summarize, table_one
 
@@ -301,7 +301,31 @@ def fig11(cx: _Context) -> tuple[Fig11, list]:
         warnings.simplefilter("ignore", RuntimeWarning)  # depths where every reference is missing stay NaN
         mean_err = np.nanmean(signed, axis=0) if np.isfinite(signed).any() else np.full(grid.shape, np.nan)
         std_err = np.nanstd(signed, axis=0, ddof=1) if len(rows) > 1 else np.full(grid.shape, np.nan)
-    return Fig11(D, tuple(rows), grid, mean_err, std_err, cx.model.joint_arc_from_tip), failures
+    deepest = min(max(float(np.nanmax(i.depth)) for i in cx.ds.insertions), cx.model.needle.length)
+    in_tissue = cx.model.joint_weights(deepest) > 0
+    return Fig11(D, tuple(rows), grid, mean_err, std_err, cx.model.joint_arc_from_tip, in_tissue, deepest), failures
+
+
+def _mean_on(grid, curves) -> np.ndarray:
+    """Mean over insertions of (depth, value) curves interpolated on ``grid`` (NaN where none has a value)."""
+    stack = np.full((len(curves), grid.size), np.nan)
+    for row, (d, v) in zip(stack, curves):
+        ok = np.isfinite(v)
+        if ok.sum() > 1:  # frames without a value (dropouts) are left out, not bridged past the ends
+            row[:] = np.interp(grid, d[ok], v[ok], left=np.nan, right=np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # depths where no insertion has a value stay NaN
+        return np.nanmean(stack, axis=0)
+
+
+def virtual_sensor_curves(cx: _Context, est: dict) -> VirtualSensorCurves | None:
+    """Lehmann et al. Fig. 3: the mean reference and mean estimate of each load model over the insertions."""
+    if not all(e is not None for e in est[1]):
+        return None
+    grid = cx.ds.insertions[0].depth
+    ref = _mean_on(grid, [(i.depth, r) for i, (r, _) in zip(cx.ds.insertions, cx.refs)])
+    means = tuple(_mean_on(grid, list(zip((i.depth for i in cx.ds.insertions), est[m]))) for m in (1, 2, 3))
+    return VirtualSensorCurves(grid, ref, means, len(cx.ds.insertions))
 
 
 def _sweep(cx: _Context) -> np.ndarray:
@@ -552,6 +576,7 @@ def evaluate(ds: Dataset, settings: EvaluationSettings | None = None, progress=N
     tr = transfer(cx, calib)
     vs_est = virtual_sensor_estimates(cx, tick)
     vs_rows = virtual_sensor_table(cx, vs_est)
+    vs_curves = virtual_sensor_curves(cx, vs_est)
     comp, fail_cmp = comparison(cx, calib, vs_est, tick)
     base, fail_base = baselines(cx)
     shape_rows, off_plane = shapes(cx)
@@ -559,7 +584,7 @@ def evaluate(ds: Dataset, settings: EvaluationSettings | None = None, progress=N
     skipped = _skipped(cx, f12, t2, calib, vs_rows)
     return Evaluation(ds.name, st, q, q_source, q_std, refs[0][1], f11, f12, t2, tr, vs_rows, comp,
                       tuple(fail11 + fail12 + fail_tr + fail_cmp + fail_base), meas, base,
-                      shape_rows if any(r.n for r in shape_rows) else (), off_plane, skipped)
+                      shape_rows if any(r.n for r in shape_rows) else (), off_plane, skipped, vs_curves)
 
 
 def _skipped(cx: _Context, f12: Fig12, t2: Table2, calib: list, vs_rows: tuple) -> tuple:

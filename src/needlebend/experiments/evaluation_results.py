@@ -37,6 +37,7 @@ __all__ = [
     "ThresholdDepth",
     "Transfer",
     "TransferRow",
+    "VirtualSensorCurves",
     "VirtualSensorRow",
 ]
 
@@ -103,6 +104,10 @@ class Fig11:
     mean_error: np.ndarray
     std_error: np.ndarray
     joint_arc_from_tip: np.ndarray
+    #: The joints ever in tissue (weight w_k > 0 at ``tissue_depth``); the others carry only K, never T.
+    joints_in_tissue: np.ndarray | None = None
+    #: The deepest insertion depth of the dataset (at most the needle length), m.
+    tissue_depth: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -185,6 +190,17 @@ class Transfer:
     max_error: TrialStatistics
     mean_error: TrialStatistics
     end_error: TrialStatistics
+
+
+@dataclass(frozen=True, eq=False)
+class VirtualSensorCurves:
+    """Lehmann et al. Fig. 3: mean over insertions of the reference and of each load model's estimated tip
+    deflection, m, on the first insertion's depths (NaN where no insertion has a value)."""
+
+    depth: np.ndarray
+    reference: np.ndarray
+    estimates: tuple  # load models 1, 2, 3
+    n: int
 
 
 @dataclass(frozen=True)
@@ -290,6 +306,8 @@ class Evaluation:
     shape_out_of_plane_rms : float
         RMS distance of the measured 3-D shape points from their bending plane, m (NaN without).
     skipped : tuple of Skipped
+    virtual_sensor_curves : VirtualSensorCurves or None
+        Lehmann et al. Fig. 3 (None without force/moment columns).
     """
 
     dataset_name: str
@@ -310,6 +328,7 @@ class Evaluation:
     shapes: tuple = ()
     shape_out_of_plane_rms: float = math.nan
     skipped: tuple = ()
+    virtual_sensor_curves: VirtualSensorCurves | None = None
 
     def settings_dict(self) -> dict:
         return asdict(self.settings)

@@ -7,6 +7,7 @@ self-contained folder::
       report.md, report.html      the tables, the figures, the settings
       settings.json               everything needed to repeat the run
       fig11.png/.svg, fig12.png/.svg, comparison.png/.svg
+      fig3_virtual_sensor.png/.svg  Lehmann et al. Fig. 3 (only with force/moment columns)
       fig11_insertions.csv, fig11_mean_error.csv, fig12.csv, table2.csv,
       transfer.csv, table1_virtual_sensor.csv, comparison.csv, measurement.csv, baselines.csv, shapes.csv
 
@@ -81,7 +82,10 @@ def _fig11(ev: Evaluation, out: Path) -> None:
         ax.plot(d, r.predicted * 1e3, color="tab:blue", label=f"predicted, k0 = {r.k0:.4g}, k1 = {r.k1:.3g}")
         ax.plot([r.observation[0] * 1e3], [r.observation[1] * 1e3], "o", color="tab:red", label="sampled data point")
         ax.set_title(f"{ev.dataset_name}: insertion {r.id}, sampled depth {f.sampled_depth * 1e3:g} mm", fontsize=9)
-        axes[1].plot(f.joint_arc_from_tip[::-1] * 1e3, r.stiffness[::-1], color="tab:green")
+        keep = np.ones(f.joint_arc_from_tip.shape, bool) if f.joints_in_tissue is None else f.joints_in_tissue
+        axes[1].plot(f.joint_arc_from_tip[keep][::-1] * 1e3, r.stiffness[keep][::-1], ".-", ms=3, color="tab:green")
+        axes[1].set_title(f"the {int(keep.sum())} of {keep.size} joints ever in tissue (at the deepest insertion, "
+                          f"d = {f.tissue_depth * 1e3:g} mm)", fontsize=8)
         axes[1].set_xlabel("joint distance from the tip (mm)")
         axes[1].set_ylabel("K + T (N·m/rad)")
         axes[2].plot(d, (r.predicted - r.reference) * 1e3, color="tab:purple")
@@ -99,6 +103,31 @@ def _fig11(ev: Evaluation, out: Path) -> None:
     axes[3].legend(fontsize=7)
     fig.tight_layout()
     _save(fig, out, "fig11")
+
+
+def _fig3_virtual_sensor(ev: Evaluation, out: Path) -> bool:
+    """Lehmann et al. Fig. 3: mean true (reference) and estimated tip deflection, and their difference, per load model."""
+    c = ev.virtual_sensor_curves
+    if c is None:
+        return False
+    d = c.depth * 1e3
+    fig, (ax, ax_err) = plt.subplots(2, 1, figsize=(6.4, 6.0), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    ax.plot(d, c.reference * 1e3, color="k", lw=1.5, label=f"δ, reference ({ev.reference})")
+    for m, (est, ls) in enumerate(zip(c.estimates, ("--", "-.", "-")), start=1):
+        ax.plot(d, est * 1e3, ls=ls, lw=1.0, color=f"C{m}", label=f"δ̂, model {m}")
+        ax_err.plot(d, (c.reference - est) * 1e3, ls=ls, lw=1.0, color=f"C{m}", label=f"model {m}")
+    ax.set_ylabel("tip deflection (mm)")
+    ax.set_title(f"{ev.dataset_name}: virtual sensor, mean of {c.n} insertion{'s' if c.n > 1 else ''} "
+                 "(Lehmann et al. Fig. 3)", fontsize=9)
+    ax.legend(fontsize=7)
+    ax_err.axhline(0, color="0.7", lw=0.8)
+    ax_err.set_ylabel("δ − δ̂ (mm)")
+    ax_err.set_xlabel("insertion depth (mm)")
+    for a in (ax, ax_err):
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, out, "fig3_virtual_sensor")
+    return True
 
 
 def _fig12(ev: Evaluation, out: Path) -> None:
@@ -283,11 +312,19 @@ def _cell(r, c) -> str:
 _SPLIT_HEADER = ["mean error d <= D (mm)", "mean error d > D (mm)", "error at final depth (mm)", "max error (mm)"]
 
 
+def _md_in_tissue(f11) -> str:
+    if f11.joints_in_tissue is None:
+        return ""
+    return (f" The K + T panel shows the {int(f11.joints_in_tissue.sum())} of {f11.joints_in_tissue.size} joints "
+            f"ever in tissue, those in at the deepest insertion d = {f11.tissue_depth * 1e3:g} mm; the others "
+            "carry only K.")
+
+
 def _md_fig11_12(ev: Evaluation) -> list:
     f11, f12 = ev.fig11, ev.fig12
     md = ["## Fig. 11 — one image at the sampled depth", "",
-          f"Sampled depth D = {f11.sampled_depth * 1e3:g} mm; (k0, k1) by the paper's pattern search.", "",
-          "![fig11](fig11.png)", "",
+          f"Sampled depth D = {f11.sampled_depth * 1e3:g} mm; (k0, k1) by the paper's pattern search.{_md_in_tissue(f11)}",
+          "", "![fig11](fig11.png)", "",
           md_table(["insertion", "k0", "k1", "max error (mm)", "mean error (mm)", "error at final depth (mm)"],
                    [[r.id, _fmt(r.k0, 4), _fmt(r.k1, 4), _fmt(_mm(r.errors.max)), _fmt(_mm(r.errors.mean)),
                      _fmt(_mm(r.errors.end))] for r in f11.insertions]), ""]
@@ -353,6 +390,10 @@ def _md_others(ev: Evaluation) -> list:
         md += [md_table(["model", "depth (mm)", "MAE (mm)", "|δ̄| (mm)", "σ/√n (mm)", "n"],
                         [[r.model, _fmt(_mm(r.depth), 0), _fmt(_mm(r.mae)), _fmt(_mm(r.mean_abs_deflection)),
                           _fmt(_mm(r.standard_error)), r.n] for r in ev.virtual_sensor]), ""]
+    if ev.virtual_sensor_curves is not None:
+        md += ["Mean over the insertions of the reference and of each load model's estimate against depth, "
+               "and the difference δ − δ̂ (as Lehmann et al. Fig. 3):", "",
+               "![Lehmann et al. Fig. 3: virtual sensor](fig3_virtual_sensor.png)", ""]
     else:
         md += _not_run(ev, "virtual_sensor")
     md += [f"## Side by side (insertions 2…n, D = {ev.settings.sampled_depth * 1e3:g} mm)", ""]
@@ -401,6 +442,7 @@ def write_report(ev: Evaluation, out, *, force: bool = False, command: str = "",
     _fig11(ev, out)
     _fig12(ev, out)
     _fig_comparison(ev, out)
+    _fig3_virtual_sensor(ev, out)
     _write_csvs(ev, out)
     md = _md_head(ev, command) + _md_fig11_12(ev) + _md_table2_transfer(ev) + _md_shapes(ev) + _md_others(ev)
     md += ["## Settings", "", "```json", settings_text, "```", ""]
