@@ -282,7 +282,7 @@ def test_report_tables_parse_with_one_cell_per_header_cell(gelatin, tmp_path):
     _, ev = gelatin
     out = write_report(ev, tmp_path / "rep", command="needlebend evaluate 'a|b' --out rep")
     page = _Tables((out / "report.html").read_text())
-    assert len(page.tables) == 9  # measured, Fig. 11, baselines, Fig. 12 and its thresholds, Table II, §VII, Table I, side by side
+    assert len(page.tables) == 10  # measured, Fig. 11, baselines, Fig. 12 and its thresholds, Table II, §VII, Fig. 13, Table I, side by side
     for t in page.tables:
         assert t["rows"], t["head"]
         for r in t["rows"]:
@@ -443,3 +443,25 @@ def test_report_draws_lehmann_fig3_and_says_where_fig11_stops(gelatin, tmp_path)
     bare = write_report(replace(ev, virtual_sensor_curves=None), tmp_path / "bare")
     assert not (bare / "fig3_virtual_sensor.png").exists()
     assert "fig3_virtual_sensor" not in (bare / "report.md").read_text()
+
+
+def test_fig13_is_each_needle_from_its_own_frame_at_40_mm_with_the_biological_q(gelatin, tmp_path):
+    # Rossa et al. §VII as the paper ran it, recomputed by hand with the identification itself
+    from needlebend.model.identification import identify
+
+    ds, ev = gelatin
+    f = ev.fig13
+    assert f.frame_depth == 0.040 and f.tip_load == pytest.approx(1.473)  # Table I, tissue 3
+    assert [r.id for r in f.rows] == [i.id for i in ds.insertions]
+    model = LumpedModel(ds.needle, n_links=ev.settings.n_links, scheme=ev.settings.scheme)
+    ins, row = ds.insertions[1], f.rows[1]
+    k = int(np.argmin(np.abs(ins.depth - 0.040)))
+    res = identify(model, 1.473, [(ins.depth[k], ins.tip_deflection[k])], method="pattern-search")
+    assert (row.k0, row.k1) == pytest.approx((res.k0, res.k1), rel=1e-9)
+    np.testing.assert_allclose(row.predicted, res.tip_path(ins.depth), rtol=1e-9, atol=1e-12)
+    # the prediction goes through its own frame (to the identification's tolerance)
+    assert np.interp(ins.depth[k], ins.depth, row.predicted) == pytest.approx(ins.tip_deflection[k], abs=2e-5)
+    out = write_report(ev, tmp_path / "rep13")
+    md = (out / "report.md").read_text()
+    assert (out / "fig13.png").stat().st_size > 0 and "](fig13.png)" in md
+    assert "## Fig. 13" in md and "today's variant" in md and "1.473 N" in md

@@ -116,9 +116,10 @@ from .baselines import Baseline, arc, power_exponent, power_law, shape_errors
 from .evaluation_settings import MAX_SWEEP_DEPTHS, EvaluationSettings, measured_depths, settings_for
 from . import evaluation_results as _results
 from .evaluation_results import (BASELINE_METHODS, COMPARISON_COLUMNS, COMPARISON_METHODS, SHAPE_METHODS, ComparisonRow,
-                                 Evaluation, Failure, Fig11, Fig11Insertion, Fig12, Fig12Row, ShapeRow, Skipped, Table2,
+                                 Evaluation, Failure, Fig11, Fig11Insertion, Fig12, Fig12Row, Fig13, Fig13Row, ShapeRow, Skipped, Table2,
                                  ThresholdDepth, Transfer, TransferRow, VirtualSensorCurves, VirtualSensorRow)
 from .measurement import measurement_errors
+from .presets import PRESETS
 from .metrics import PathErrors, errors_of_path, min_depth_below, summarize, table_one
 
 __all__ = [  # the settings and result types are re-exported: one import for a user
@@ -376,6 +377,29 @@ def table2(cx: _Context) -> Table2:
                   summarize(per["end"]), st.table2_min_depth)
 
 
+#: Rossa et al. §VII (Fig. 13): one frame per needle at 40 mm (the first point visible in the prostate) ...
+PAPER_SVII_FRAME_DEPTH = 0.040
+#: ... and Q of the biological tissue (Table I, tissue 3), N, whatever the dataset's own Q.
+PAPER_SVII_TIP_LOAD = PRESETS["biological"].layers[0].tip_load
+
+
+def fig13(cx: _Context) -> tuple[Fig13 | None, list]:
+    """Rossa et al. §VII as the paper ran it: each needle from its own frame at 40 mm with the biological Q."""
+    if cx.final_depth <= PAPER_SVII_FRAME_DEPTH + 1e-12:
+        return None, []
+    rows, failures = [], []
+    for ins, (ref, _) in zip(cx.ds.insertions, cx.refs):
+        res, why = _one_image(cx.model, PAPER_SVII_TIP_LOAD, ins, PAPER_SVII_FRAME_DEPTH, cx.settings.observation_window)
+        if res is None:
+            failures.append(Failure("fig13", ins.id, why, PAPER_SVII_FRAME_DEPTH))
+            continue
+        pred = cx.path(res, ins)
+        rows.append(Fig13Row(ins.id, res.k0, res.k1, ins.depth, ref, pred,
+                             errors_of_path(pred, ref, ins.depth, cx.final_depth)))
+    return Fig13(PAPER_SVII_FRAME_DEPTH, PAPER_SVII_TIP_LOAD, tuple(rows), summarize([r.errors.max for r in rows]),
+                 summarize([r.errors.mean for r in rows]), summarize([r.errors.end for r in rows])), failures
+
+
 def calibrations(cx: _Context, tick) -> tuple[list, list]:
     """Least squares on every measured frame of each insertion (for §VII and the comparison's method (b))."""
     out, failures = [], []
@@ -574,6 +598,7 @@ def evaluate(ds: Dataset, settings: EvaluationSettings | None = None, progress=N
     t2 = table2(cx)
     calib, fail_tr = calibrations(cx, tick)
     tr = transfer(cx, calib)
+    f13, fail13 = fig13(cx)
     vs_est = virtual_sensor_estimates(cx, tick)
     vs_rows = virtual_sensor_table(cx, vs_est)
     vs_curves = virtual_sensor_curves(cx, vs_est)
@@ -583,8 +608,8 @@ def evaluate(ds: Dataset, settings: EvaluationSettings | None = None, progress=N
     meas = measurement_errors(ds)
     skipped = _skipped(cx, f12, t2, calib, vs_rows)
     return Evaluation(ds.name, st, q, q_source, q_std, refs[0][1], f11, f12, t2, tr, vs_rows, comp,
-                      tuple(fail11 + fail12 + fail_tr + fail_cmp + fail_base), meas, base,
-                      shape_rows if any(r.n for r in shape_rows) else (), off_plane, skipped, vs_curves)
+                      tuple(fail11 + fail12 + fail_tr + fail_cmp + fail_base + fail13), meas, base,
+                      shape_rows if any(r.n for r in shape_rows) else (), off_plane, skipped, vs_curves, f13)
 
 
 def _skipped(cx: _Context, f12: Fig12, t2: Table2, calib: list, vs_rows: tuple) -> tuple:

@@ -31,6 +31,8 @@ __all__ = [
     "Fig11Insertion",
     "Fig12",
     "Fig12Row",
+    "Fig13",
+    "Fig13Row",
     "Table2",
     "ShapeRow",
     "Skipped",
@@ -193,6 +195,32 @@ class Transfer:
 
 
 @dataclass(frozen=True, eq=False)
+class Fig13Row:
+    """One needle of Rossa et al. Fig. 13: (k0, k1) from its own frame at the frame depth, its predicted path (m)."""
+
+    id: str
+    k0: float
+    k1: float
+    depth: np.ndarray
+    reference: np.ndarray
+    predicted: np.ndarray
+    errors: PathErrors
+
+
+@dataclass(frozen=True)
+class Fig13:
+    """Rossa et al. §VII as the paper ran it: per needle one frame at ``frame_depth`` (m) and the biological
+    tissue's Q (``tip_load``, N, Table I), predicting that needle's deflection at every depth."""
+
+    frame_depth: float
+    tip_load: float
+    rows: tuple
+    max_error: TrialStatistics
+    mean_error: TrialStatistics
+    end_error: TrialStatistics
+
+
+@dataclass(frozen=True, eq=False)
 class VirtualSensorCurves:
     """Lehmann et al. Fig. 3: mean over insertions of the reference and of each load model's estimated tip
     deflection, m, on the first insertion's depths (NaN where no insertion has a value)."""
@@ -308,6 +336,8 @@ class Evaluation:
     skipped : tuple of Skipped
     virtual_sensor_curves : VirtualSensorCurves or None
         Lehmann et al. Fig. 3 (None without force/moment columns).
+    fig13 : Fig13 or None
+        Rossa et al. §VII as the paper ran it (None when the final depth is not past the frame depth).
     """
 
     dataset_name: str
@@ -329,6 +359,7 @@ class Evaluation:
     shape_out_of_plane_rms: float = math.nan
     skipped: tuple = ()
     virtual_sensor_curves: VirtualSensorCurves | None = None
+    fig13: Fig13 | None = None
 
     def settings_dict(self) -> dict:
         return asdict(self.settings)

@@ -8,6 +8,7 @@ self-contained folder::
       settings.json               everything needed to repeat the run
       fig11.png/.svg, fig12.png/.svg, comparison.png/.svg
       fig3_virtual_sensor.png/.svg  Lehmann et al. Fig. 3 (only with force/moment columns)
+      fig13.png/.svg              Rossa et al. Fig. 13 (only when the insertions go past 40 mm)
       fig11_insertions.csv, fig11_mean_error.csv, fig12.csv, table2.csv,
       transfer.csv, table1_virtual_sensor.csv, comparison.csv, measurement.csv, baselines.csv, shapes.csv
 
@@ -128,6 +129,28 @@ def _fig3_virtual_sensor(ev: Evaluation, out: Path) -> bool:
     fig.tight_layout()
     _save(fig, out, "fig3_virtual_sensor")
     return True
+
+
+def _fig13(ev: Evaluation, out: Path) -> None:
+    """Rossa et al. Fig. 13: each needle's reference and its prediction from its own frame at 40 mm."""
+    f = ev.fig13
+    if f is None or not f.rows:
+        return
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for k, r in enumerate(f.rows[:4]):  # the paper shows two needles; up to four stay legible
+        c = f"C{k}"
+        ax.plot(r.depth * 1e3, r.reference * 1e3, color=c, lw=1.0, ls=":", label=f"needle {r.id}: reference")
+        ax.plot(r.depth * 1e3, r.predicted * 1e3, color=c, lw=1.2, label=f"needle {r.id}: predicted")
+        ax.plot([f.frame_depth * 1e3], [np.interp(f.frame_depth, r.depth, r.predicted) * 1e3], "o", color=c, ms=4)
+    ax.axvline(f.frame_depth * 1e3, color="0.6", lw=0.8, ls="--")
+    ax.set_xlabel("insertion depth (mm)")
+    ax.set_ylabel("tip deflection (mm)")
+    ax.set_title(f"{ev.dataset_name}: one frame at {f.frame_depth * 1e3:g} mm per needle, Q = {f.tip_load:g} N "
+                 "(Rossa et al. Fig. 13)", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, out, "fig13")
 
 
 def _fig12(ev: Evaluation, out: Path) -> None:
@@ -370,6 +393,29 @@ def _md_table2_transfer(ev: Evaluation) -> list:
                            for r in tr.rows]), ""]
 
 
+def _md_fig13(ev: Evaluation) -> list:
+    f = ev.fig13
+    md = ["## Fig. 13 — §VII as the paper ran it", ""]
+    if f is None:
+        return md + ["Not run: the insertions' final depth is not past the 40 mm frame.", ""]
+    md += [f"Each needle from its own frame at {f.frame_depth * 1e3:g} mm (in vivo, the first point visible in the "
+           f"prostate) with Q = {f.tip_load:g} N, the biological tissue's tip load of Rossa et al. Table I, whatever "
+           "this dataset's own Q; the prediction covers that same needle's deeper insertion. The section above is "
+           "today's variant: it runs what the paper proposes but did not test — calibrate once on the first needle "
+           "(every frame, the dataset's Q) and predict later needles with no image of their own. The paper's "
+           "protocol answers \"how far does one early image carry this needle\"; the variant answers \"does one "
+           "needle's fit carry over to the next\".", ""]
+    if f.rows:
+        md += ["![fig13](fig13.png)", "",
+               md_table(["needle", "k0", "k1", "max error (mm)", "mean error (mm)", "error at final depth (mm)"],
+                        [[r.id, _fmt(r.k0, 4), _fmt(r.k1, 4), _fmt(_mm(r.errors.max)), _fmt(_mm(r.errors.mean)),
+                          _fmt(_mm(r.errors.end))] for r in f.rows]), "",
+               f"Mean ± σ over {f.max_error.n} needles: max error {_fmt(_mm(f.max_error.mean))} ± "
+               f"{_fmt(_mm(f.max_error.std))} mm, mean error {_fmt(_mm(f.mean_error.mean))} ± "
+               f"{_fmt(_mm(f.mean_error.std))} mm (the paper: below 0.3 mm for its two needles).", ""]
+    return md
+
+
 def _md_shapes(ev: Evaluation) -> list:
     md = ["## Shapes — predicted against measured needle shapes", ""]
     if not ev.shapes:
@@ -443,8 +489,9 @@ def write_report(ev: Evaluation, out, *, force: bool = False, command: str = "",
     _fig12(ev, out)
     _fig_comparison(ev, out)
     _fig3_virtual_sensor(ev, out)
+    _fig13(ev, out)
     _write_csvs(ev, out)
-    md = _md_head(ev, command) + _md_fig11_12(ev) + _md_table2_transfer(ev) + _md_shapes(ev) + _md_others(ev)
+    md = _md_head(ev, command) + _md_fig11_12(ev) + _md_table2_transfer(ev) + _md_fig13(ev) + _md_shapes(ev) + _md_others(ev)
     md += ["## Settings", "", "```json", settings_text, "```", ""]
     text = "\n".join(md)
     (out / "report.md").write_text(text, encoding="utf-8")
