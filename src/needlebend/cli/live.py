@@ -69,37 +69,51 @@ def _link(name: str, mode: str, text: str, *backoff: float):
         raise click.UsageError(f"{name}: {exc}") from None
 
 
+#: (flag, DeviceNames field, help) of every device-name option.
+_DEVICE_FLAGS = (
+    ("--image-device", "image", "incoming IMAGE"),
+    ("--depth-transform-device", "depth_transform", "incoming TRANSFORM of the needle base"),
+    ("--depth-device", "depth_value", "incoming STRING/NDARRAY depth, mm"),
+    ("--force-device", "force", "incoming NDARRAY/STRING force/torque Fx Fy Fz Tx Ty Tz"),
+    ("--tip-device", "tip_transform", "outgoing TRANSFORM of the predicted tip"),
+    ("--point-device", "tip_point", "outgoing POINT of the predicted tip"),
+    ("--path-device", "path", "outgoing POLYDATA of the predicted path"),
+    ("--status-device", "status", "outgoing STRING status"),
+    ("--bevel-device", "bevel", "incoming STRING flip/0/180 or TRANSFORM roll of the bevel"),
+    ("--planned-path-device", "planned_path", "outgoing POLYDATA of the path with the planned flips"),
+)
+
+
 def _device_options(f):
     from ..live import DeviceNames
 
     d = DeviceNames()
-    for flag, attr, what in reversed(
-        [
-            ("--image-device", "image", "incoming IMAGE"),
-            ("--depth-transform-device", "depth_transform", "incoming TRANSFORM of the needle base"),
-            ("--depth-device", "depth_value", "incoming STRING/NDARRAY depth, mm"),
-            ("--force-device", "force", "incoming NDARRAY/STRING force/torque Fx Fy Fz Tx Ty Tz"),
-            ("--tip-device", "tip_transform", "outgoing TRANSFORM of the predicted tip"),
-            ("--point-device", "tip_point", "outgoing POINT of the predicted tip"),
-            ("--path-device", "path", "outgoing POLYDATA of the predicted path"),
-            ("--status-device", "status", "outgoing STRING status"),
-            ("--bevel-device", "bevel", "incoming STRING flip/0/180 or TRANSFORM roll of the bevel"),
-            ("--planned-path-device", "planned_path", "outgoing POLYDATA of the path with the planned flips"),
-        ]
-    ):
+    for flag, attr, what in reversed(_DEVICE_FLAGS):
         f = click.option(flag, attr + "_name", default=getattr(d, attr), show_default=True, help=f"Device name: {what}.")(f)
     return f
+
+
+def _devices(names):
+    """The :class:`~needlebend.live.DeviceNames` of the ``--*-device`` options; an error names the flag."""
+    from ..live import DeviceNames
+
+    try:
+        return DeviceNames(**{k[: -len("_name")]: v for k, v in names.items()})
+    except ValueError as exc:
+        field, _, rest = str(exc).partition(": ")
+        flag = {attr: flag for flag, attr, _ in _DEVICE_FLAGS}.get(field, field)
+        raise click.UsageError(f"{flag}: {rest}") from None
 
 
 def _config(needle, n_links, tip_load_n, k1, final_depth_mm, depth_axis, depth_origin_mm, axis_px, bend_axis,
             bend_sign, probe, probe_depth_mm, fixed_model, target_depth_mm, target_offset_mm, flip_spacing_mm,
             deflection_sd_mm, names):
     """The :class:`~needlebend.live.LiveConfig` (SI) of the options; its rules' errors said with the flags, in mm."""
-    from ..live import DeviceNames, LiveConfig
+    from ..live import LiveConfig
 
     mm = lambda v: None if v is None else v * 1e-3  # noqa: E731
     model = library(lambda: LumpedModel(needle, n_links), {"n_links": "--n-links"})
-    devices = library(lambda: DeviceNames(**{k[: -len("_name")]: v for k, v in names.items()}))
+    devices = _devices(names)
     si = dict(
         k1=k1, final_depth=mm(final_depth_mm), needle_radius=needle.outer_radius, devices=devices,
         axis_px=_triple("--axis-px", axis_px, 2), bend_axis=bend_axis, bend_sign=int(bend_sign),

@@ -61,7 +61,7 @@ class DeviceNames:
     def __post_init__(self):
         for name, value in self.__dict__.items():
             if not (isinstance(value, str) and 0 < len(value.encode("utf-8")) <= 20 and value.isprintable()):
-                raise ValueError(f"device name {name} must be 1-20 printable bytes, the OpenIGTLink limit (got {value!r})")
+                raise ValueError(f"{name}: device name must be 1-20 printable bytes, the OpenIGTLink limit (got {value!r})")
 
 
 @dataclass(frozen=True)
