@@ -114,3 +114,13 @@ def test_detection_is_unaffected_by_the_needle_and_walls():
     a = find_scan_region(bmode_frame(base, 1)[0])
     b = find_scan_region(bmode_frame(BModeScene(interfaces=base.interfaces), 1)[0])
     assert a.bbox_px == b.bbox_px
+
+
+def test_scan_region_none_searches_the_whole_image():
+    # a frame without a margin: detection and "none" both search all of it, and find the same needle
+    img, truth = longitudinal_image(LongitudinalScene(polarity="bright", contrast_db=24.0), 0)
+    none = segment(img, 0.2e-3, polarity="bright", scan_region="none")
+    auto = segment(img, 0.2e-3, polarity="bright")
+    assert none.region.kind == "image" and none.region.mask.all()
+    np.testing.assert_allclose(none.tip_px, auto.tip_px)
+    assert np.hypot(*(none.tip_px - truth.tip_px)) < 15

@@ -270,8 +270,10 @@ def _region(img, roi, method: str, scan_region: str) -> ScanRegion | None:
         mask[y0:y1, x0:x1] = inner.mask
         ix0, iy0, ix1, iy1 = inner.bbox_px
         return ScanRegion("roi", (x0 + ix0, y0 + iy0, x0 + ix1, y0 + iy1), mask)
-    if method == "paper" or scan_region == "none":
+    if method == "paper":
         return None
+    if scan_region == "none":  # the whole image is searched
+        return ScanRegion("image", (0, 0, img.shape[1], img.shape[0]), np.ones(img.shape, dtype=bool))
     return find_scan_region(img)
 
 

@@ -247,10 +247,19 @@ def ransac_batch(u, v, w, trials: int, residual_px: float, rng, entry_uv=None):
     c1t, c2t = ct[ok, None].astype(np.float32), c2[ok, None].astype(np.float32)
     uu = (np.asarray(u, dtype=float) - mu).astype(np.float32)[None, :]
     vv = np.asarray(v, dtype=np.float32)[None, :]
-    # |v - p(u)| / sqrt(1 + p'(u)^2) < r  <=>  (v - p(u))^2 < r^2 (1 + p'(u)^2)
-    dv = vv - (c0t + uu * (c1t + c2t * uu))
-    slope = c1t + np.float32(2.0) * c2t * uu
-    inl = dv * dv < np.float32(residual_px * residual_px) * (1.0 + slope * slope)
+    # |v - p(u)| / sqrt(1 + p'(u)^2) < r  <=>  (v - p(u))^2 < r^2 (1 + p'(u)^2), in place (the same float32 steps)
+    dv = np.multiply(c2t, uu)
+    dv += c1t
+    dv *= uu
+    dv += c0t
+    np.subtract(vv, dv, out=dv)
+    dv *= dv
+    bound = np.multiply(np.float32(2.0) * c2t, uu)
+    bound += c1t
+    bound *= bound
+    bound += np.float32(1.0)
+    bound *= np.float32(residual_px * residual_px)
+    inl = dv < bound
     score = inl @ np.asarray(w, dtype=np.float32)
     best = int(np.argmax(score))
     cb = np.flatnonzero(ok)[best]

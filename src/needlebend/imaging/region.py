@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage as ndi
 
-__all__ = ["ScanRegion", "MIN_ROI_PX", "check_roi", "find_scan_region", "region_from_roi", "check_tracking_window", "track_in_roi"]
+__all__ = ["ScanRegion", "MIN_ROI_PX", "border_distance", "check_roi", "find_scan_region", "region_from_roi", "check_tracking_window", "track_in_roi"]
 
 #: Smallest side of a region of interest, px.
 MIN_ROI_PX = 5
@@ -81,6 +81,22 @@ class ScanRegion:
             d = np.minimum(np.minimum(xx - x0 + 1, x1 - xx), np.minimum(yy - y0 + 1, y1 - yy))
             return np.where(self.mask, np.maximum(d, 0.0), 0.0).astype(np.float32)
         return ndi.distance_transform_edt(np.pad(self.mask, 1)).astype(np.float32)[1:-1, 1:-1]
+
+
+def border_distance(mask: np.ndarray) -> np.ndarray:
+    """Euclidean distance of every pixel of ``mask`` to the nearest pixel outside it or outside the array.
+
+    ``scipy.ndimage.distance_transform_edt`` of the mask padded with one
+    False pixel; for a full mask (a rectangular region cut to its box) the
+    same integers in closed form.
+    """
+    m = np.asarray(mask, dtype=bool)
+    if m.all():
+        rows, cols = m.shape
+        r = np.arange(rows, dtype=float)
+        c = np.arange(cols, dtype=float)
+        return np.minimum(np.minimum(r + 1, rows - r)[:, None], np.minimum(c + 1, cols - c)[None, :])
+    return ndi.distance_transform_edt(np.pad(m, 1))[1:-1, 1:-1]
 
 
 def check_roi(roi, shape) -> tuple[int, int, int, int]:
@@ -136,10 +152,10 @@ def find_scan_region(image, *, min_fraction: float = 0.05) -> ScanRegion:
     margin = float(np.median(edge))
     if np.mean(np.abs(edge - margin) <= 0.5 * delta) < 0.3:  # the frame's edge is not a flat margin
         return ScanRegion("image", (0, 0, cols, rows), np.ones((rows, cols), dtype=bool))
-    spread = ndi.maximum_filter(small, 3) - ndi.minimum_filter(small, 3)
-    data = ((np.abs(small - margin) > delta) | (spread > delta)).view(np.uint8)
-    data = ndi.maximum_filter(ndi.minimum_filter(data, 9, mode="constant"), 9, mode="constant")  # opening: text, ticks go
-    data = ndi.minimum_filter(data, 3, mode="constant").view(bool)  # undo the 3 x 3 spread's one-pixel growth
+    spread = _extreme3(small, np.maximum) - _extreme3(small, np.minimum)
+    data = (np.abs(small - margin) > delta) | (spread > delta)
+    data = _box(_box(data, 9, np.logical_and), 9, np.logical_or)  # opening: text, ticks go
+    data = _box(data, 3, np.logical_and)  # undo the 3 x 3 spread's one-pixel growth
     labels, n = ndi.label(data)
     if n == 0:
         raise ValueError(f"no scan region found in the {cols}x{rows} px image; give roi=(x0, y0, x1, y1)")
@@ -152,10 +168,10 @@ def find_scan_region(image, *, min_fraction: float = 0.05) -> ScanRegion:
             f"{100 * min_fraction:g} % of it); give roi=(x0, y0, x1, y1)"
         )
     hull = _fill_convex(biggest)
-    rr, cc = np.nonzero(hull)
-    y0, y1 = int(rr.min()) * step, min(int(rr.max() + 1) * step, rows)
-    x0, x1 = int(cc.min()) * step, min(int(cc.max() + 1) * step, cols)
-    box_area = (rr.max() - rr.min() + 1) * (cc.max() - cc.min() + 1)
+    rr, cc = np.flatnonzero(hull.any(axis=1)), np.flatnonzero(hull.any(axis=0))
+    y0, y1 = int(rr[0]) * step, min(int(rr[-1] + 1) * step, rows)
+    x0, x1 = int(cc[0]) * step, min(int(cc[-1] + 1) * step, cols)
+    box_area = (rr[-1] - rr[0] + 1) * (cc[-1] - cc[0] + 1)
     if hull.sum() >= 0.97 * small.size:
         return ScanRegion("image", (0, 0, cols, rows), np.ones((rows, cols), dtype=bool))
     if hull.sum() >= 0.92 * box_area:
@@ -176,9 +192,56 @@ def _fill_convex(mask: np.ndarray) -> np.ndarray:
     """
 
     def rows_filled(m):
-        return np.logical_and(np.logical_or.accumulate(m, axis=1), np.logical_or.accumulate(m[:, ::-1], axis=1)[:, ::-1])
+        cols = m.shape[1]
+        first = np.argmax(m, axis=1)  # 0 on an empty row: the row's any() clears it
+        last = cols - 1 - np.argmax(m[:, ::-1], axis=1)
+        j = np.arange(cols)
+        return (j >= first[:, None]) & (j <= last[:, None]) & m.any(axis=1)[:, None]
 
     return rows_filled(rows_filled(mask).T).T | rows_filled(mask)
+
+
+def _extreme3(img: np.ndarray, op) -> np.ndarray:
+    """``op`` (np.maximum or np.minimum) over each 3 x 3 neighbourhood, the edge pixel repeated outside.
+
+    What ``scipy.ndimage.maximum_filter(img, 3)`` / ``minimum_filter`` give
+    (their "reflect" border repeats the edge pixel at distance one), by
+    shifted slices: a few times faster on the frame's small copy.
+    """
+    out = img.copy()
+    op(out[1:], img[:-1], out=out[1:])
+    op(out[:-1], img[1:], out=out[:-1])
+    rows = out.copy()
+    op(out[:, 1:], rows[:, :-1], out=out[:, 1:])
+    op(out[:, :-1], rows[:, 1:], out=out[:, :-1])
+    return out
+
+
+def _box(mask: np.ndarray, size: int, op) -> np.ndarray:
+    """Erosion (``op`` = np.logical_and) or dilation (np.logical_or) of a bool mask by a ``size`` x ``size`` square.
+
+    Outside the mask counts as False (``scipy.ndimage.minimum_filter`` /
+    ``maximum_filter`` with ``mode="constant"`` on 0/1, ``size`` odd), by
+    shifted slices along each axis in turn.
+    """
+    half = size // 2
+    out = mask
+    for axis in (0, 1):
+        src = np.moveaxis(out, axis, 0)
+        n = src.shape[0]
+        res = src.copy()
+        for k in range(1, half + 1):
+            if k >= n:  # the window reaches past both ends: outside is False
+                if op is np.logical_and:
+                    res[:] = False
+                break
+            op(res[k:], src[:-k], out=res[k:])
+            op(res[:-k], src[k:], out=res[:-k])
+            if op is np.logical_and:
+                res[:k] = False
+                res[-k:] = False
+        out = np.moveaxis(res, 0, axis)
+    return np.ascontiguousarray(out)
 
 
 def check_tracking_window(needle_radius_m: float, pixel_spacing_m, shape) -> tuple[int, int]:

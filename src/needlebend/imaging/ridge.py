@@ -59,45 +59,83 @@ def needle_sigmas(radius_px: float) -> tuple[float, ...]:
 
 
 def reduce(image: np.ndarray, factor: int) -> np.ndarray:
-    """Block means over ``factor`` x ``factor`` (float32); the trailing partial blocks are dropped."""
-    img = np.asarray(image, dtype=np.float32)
+    """Block means over ``factor`` x ``factor`` (float32); the trailing partial blocks are dropped.
+
+    8- and 16-bit integer images (B-mode frames, camera frames) are summed
+    in integers, over strided views: the sums are exact, so they equal the
+    float32 means of the general path bit for bit, ~10x faster.
+    """
+    src = np.asarray(image)
     if factor == 1:
-        return img
-    rows, cols = (s // factor * factor for s in img.shape)
+        return np.asarray(src, dtype=np.float32)
+    rows, cols = (s // factor * factor for s in src.shape)
+    if np.issubdtype(src.dtype, np.integer) and src.dtype.itemsize <= 2:
+        # at most 16 values of |v| < 2**16 a block: every partial sum is exact in int32 and float32
+        blocks = src[:rows, :cols]
+        total = blocks[::factor, ::factor].astype(np.int32)
+        for i in range(factor):
+            for j in range(factor):
+                if i or j:
+                    total += blocks[i::factor, j::factor]
+        return total.astype(np.float32) / np.float32(factor * factor)
+    img = src.astype(np.float32, copy=False)
     return img[:rows, :cols].reshape(rows // factor, factor, cols // factor, factor).mean(axis=(1, 3), dtype=np.float32)
+
+
+def _gradient(f: np.ndarray, axis: int) -> np.ndarray:
+    """:func:`numpy.gradient` of ``f`` along ``axis`` (unit spacing, first-order edges), the same operations."""
+    out = np.empty_like(f)
+    g = np.moveaxis(f, axis, 0)
+    o = np.moveaxis(out, axis, 0)
+    np.subtract(g[2:], g[:-2], out=o[1:-1])
+    o[1:-1] /= 2.0
+    np.subtract(g[1], g[0], out=o[0])
+    np.subtract(g[-1], g[-2], out=o[-1])
+    return out
+
+
+def hessian(image: np.ndarray, sigma: float):
+    """(H_rr, H_rc, H_cc) of a float32 image at scale ``sigma``: :func:`skimage.feature.hessian_matrix`.
+
+    Gaussian smoothing (zero outside the image) then finite differences
+    (``order="rc"``, ``use_gaussian_derivatives=False``), computed by the
+    same operations without its conversions (equal bit for bit; a test
+    checks it).
+    """
+    smooth = ndi.gaussian_filter(image, sigma, mode="constant", cval=0.0, truncate=4.0)
+    g_r, g_c = _gradient(smooth, 0), _gradient(smooth, 1)
+    return _gradient(g_r, 0), _gradient(g_r, 1), _gradient(g_c, 1)
 
 
 def ridge_strength(image: np.ndarray, sigmas, polarities=("bright",)) -> dict:
     """For each polarity: R (max over scales) and the unit normal (n_row, n_col) across the line.
 
     ``polarities`` any of "bright" (line brighter than around it) and "dark";
-    the Hessians are computed once for both. Returns {polarity: (R, n_row,
-    n_col)} of float32 arrays; the normal is the eigenvector of the
-    eigenvalue used, at the scale that wins.
+    the Hessians are computed once for both: the eigenvalues of one Hessian
+    serve both polarities. Returns {polarity: (R, n_row, n_col)} of float32
+    arrays; the normal is the eigenvector of the eigenvalue used, at the
+    first scale where R is largest ((1, 0) where R is 0).
     """
-    from skimage.feature import hessian_matrix
-
     img = np.asarray(image, dtype=np.float32)
-    out = {}
-    for pol in polarities:
-        out[pol] = [np.zeros(img.shape, dtype=np.float32) for _ in range(4)]  # R, hrr, hrc, hcc
+    best = {pol: [np.zeros(img.shape, dtype=np.float32) for _ in range(5)] for pol in polarities}  # R, hrr, hrc, hcc, lam
     for s in sigmas:
-        hrr, hrc, hcc = (a.astype(np.float32, copy=False) for a in hessian_matrix(img, s, order="rc", use_gaussian_derivatives=False))
+        hrr, hrc, hcc = hessian(img, s)
         half_tr = 0.5 * (hrr + hcc)
-        root = np.sqrt(0.25 * (hrr - hcc) ** 2 + hrc * hrc)
+        diff = hrr - hcc
+        root = np.sqrt(0.25 * (diff * diff) + hrc * hrc)
         for pol in polarities:
             # lambda_2 < 0 across a bright line, lambda_1 > 0 across a dark one
-            r = np.float32(s * s) * np.maximum(root - half_tr if pol == "bright" else half_tr + root, 0.0)
-            best = out[pol]
-            win = r > best[0]
-            for k, val in enumerate((r, hrr, hrc, hcc)):
-                np.copyto(best[k], val, where=win)
+            if pol == "bright":
+                lam, r = half_tr - root, np.float32(s * s) * np.maximum(root - half_tr, 0.0)
+            else:
+                lam = half_tr + root
+                r = np.float32(s * s) * np.maximum(lam, 0.0)
+            kept = best[pol]
+            win = r > kept[0]  # the first scale where R is largest (a running strict maximum from 0)
+            best[pol] = [np.where(win, val, old) for val, old in zip((r, hrr, hrc, hcc, lam), kept)]
     result = {}
     for pol in polarities:
-        r, hrr, hrc, hcc = out[pol]
-        half_tr = 0.5 * (hrr + hcc)
-        root = np.sqrt(0.25 * (hrr - hcc) ** 2 + hrc * hrc)
-        lam = half_tr - root if pol == "bright" else half_tr + root
+        r, hrr, hrc, hcc, lam = best[pol]  # all 0 where R is 0 (no scale won)
         # (H - lam I) n = 0: n = (hrc, lam - hrr) or (lam - hcc, hrc), whichever is longer
         a_r, a_c = hrc, lam - hrr
         b_r, b_c = lam - hcc, hrc
@@ -113,10 +151,21 @@ def ridge_strength(image: np.ndarray, sigmas, polarities=("bright",)) -> dict:
     return result
 
 
+def _direction(nr: np.ndarray, nc: np.ndarray) -> np.ndarray:
+    """The normal quantised to 4 directions (int8): 0 across columns, 1 diagonal, 2 across rows, 3 anti-diagonal.
+
+    ``round(mod(atan2(nr, nc), pi) / (pi / 4)) mod 4`` in float32; the angle
+    mod pi is formed as numpy's ``np.mod`` forms it for angles in [-pi, pi]
+    (adding pi below 0), at a tenth of its cost.
+    """
+    angle = np.arctan2(nr, nc)
+    angle += np.float32(np.pi) * (angle < 0)
+    return np.rint(angle / np.float32(np.pi / 4)).astype(np.int8) & 3
+
+
 def _ridge_centres(strength: np.ndarray, nr: np.ndarray, nc: np.ndarray) -> np.ndarray:
     """Pixels where ``strength`` is > 0 and not below its two neighbours across the line (4 directions)."""
-    angle = np.mod(np.arctan2(nr, nc), np.pi)  # in [0, pi)
-    q = np.round(angle / (np.pi / 4)).astype(np.int8) % 4  # 0: across columns, 1: diagonal, 2: rows, 3: anti
+    q = _direction(nr, nc)
     p = np.pad(strength, 1, mode="constant")
     c = p[1:-1, 1:-1]
     keep = np.zeros(strength.shape, dtype=bool)
@@ -143,9 +192,13 @@ def image_noise(smoothed: np.ndarray, radius_px: float, mask: np.ndarray | None 
     size = max(3, int(round(8 * radius_px)) | 1)
     dev = np.abs(smoothed - ndi.uniform_filter(smoothed, size))
     if mask is not None:
-        inner = ndi.minimum_filter(mask.view(np.uint8), size, mode="constant").view(bool)  # windows inside the region
-        if np.count_nonzero(inner) > 16:
-            return max(1.4826 * float(np.median(dev[inner])), 1e-6)
+        half = size // 2
+        if mask.all():  # a rectangle cut to its box: the windows inside it are a box too
+            inside = dev[half : mask.shape[0] - half, half : mask.shape[1] - half].ravel()
+        else:
+            inside = dev[ndi.minimum_filter(mask.view(np.uint8), size, mode="constant").view(bool)]  # windows inside
+        if inside.size > 16:
+            return max(1.4826 * float(np.median(inside)), 1e-6)
     return max(1.4826 * float(np.median(dev[::2, ::2])), 1e-6)
 
 

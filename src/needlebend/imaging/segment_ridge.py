@@ -58,6 +58,7 @@ import numpy as np
 from scipy import ndimage as ndi
 
 from .needle_fit import Curve, QuadraticModel, arc_table, fit_needle
+from .region import border_distance
 from .ridge import image_noise, needle_sigmas, reduce, ridge_points, ridge_strength, work_scale
 
 __all__ = ["RidgeCurve", "ridge_curve", "MIN_EVIDENCE", "MIN_COVERAGE"]
@@ -102,7 +103,7 @@ class _Geometry:
         self.work = reduce(img, f)
         wr, wc = self.work.shape
         self.mask = np.ascontiguousarray(mask[f // 2 :: f, f // 2 :: f][:wr, :wc])
-        self.dist = ndi.distance_transform_edt(np.pad(self.mask, 1))[1:-1, 1:-1]
+        self.dist = border_distance(self.mask)
         self.band_w = math.ceil(3.2 * self.rw) + 1  # two widest ridge scales: the border's filter footprint
         self.valid = self.dist > self.band_w
         self.gap = max(20.0, 8.0 * self.radius_px)
@@ -331,7 +332,7 @@ def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, setting
     """
     from .longitudinal import NoNeedle
 
-    geo = _Geometry(np.asarray(img, dtype=np.float32), mask, h, settings, axis)
+    geo = _Geometry(img, mask, h, settings, axis)  # reduce() sums integer frames exactly
     smoothed = ndi.gaussian_filter(geo.work, max(0.5, 0.5 * geo.rw))
     noise = image_noise(smoothed, geo.rw, geo.mask)
     tries = ("dark", "bright") if polarity == "auto" else (polarity,)

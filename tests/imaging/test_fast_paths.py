@@ -1,0 +1,249 @@
+"""The fast paths of the segmentation equal their references exactly (scipy / numpy / skimage operations).
+
+Speed-only rewrites of the scan-region morphology, the block reduction, the
+Hessian, the ridge measure and its direction quantisation, the noise level and
+RANSAC's inlier table: each is compared, bit for bit, with the operation it
+replaces, on random inputs (hypothesis) and on the edge cases that differ
+between formulations (signed zeros, exact axis and diagonal normals, masks
+thinner than the window).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import ndimage as ndi
+from skimage.feature import hessian_matrix
+
+from needlebend.imaging import region, ridge
+
+SHAPES = st.tuples(st.integers(1, 30), st.integers(1, 30))
+
+
+def random_mask(seed: int, shape, blur: float, level: float) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return ndi.gaussian_filter(rng.random(shape), blur) > level
+
+
+@settings(max_examples=120, deadline=None)
+@given(SHAPES, st.integers(0, 10**6), st.floats(0.3, 3.0), st.floats(0.3, 0.7), st.sampled_from([3, 5, 9]))
+def test_box_erosion_dilation_equal_scipy_filters(shape, seed, blur, level, size):
+    m = random_mask(seed, shape, blur, level)
+    u = m.view(np.uint8)
+    np.testing.assert_array_equal(region._box(m, size, np.logical_and), ndi.minimum_filter(u, size, mode="constant").view(bool))
+    np.testing.assert_array_equal(region._box(m, size, np.logical_or), ndi.maximum_filter(u, size, mode="constant").view(bool))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.tuples(st.integers(2, 30), st.integers(2, 30)), st.integers(0, 10**6))
+def test_3x3_extremes_equal_scipy_filters(shape, seed):
+    img = np.random.default_rng(seed).random(shape).astype(np.float32)
+    img[img < 0.2] = 0.2  # ties
+    np.testing.assert_array_equal(region._extreme3(img, np.maximum), ndi.maximum_filter(img, 3))
+    np.testing.assert_array_equal(region._extreme3(img, np.minimum), ndi.minimum_filter(img, 3))
+
+
+def _fill_reference(mask):
+    def rows_filled(m):
+        return np.logical_and(np.logical_or.accumulate(m, axis=1), np.logical_or.accumulate(m[:, ::-1], axis=1)[:, ::-1])
+
+    return rows_filled(rows_filled(mask).T).T | rows_filled(mask)
+
+
+@settings(max_examples=120, deadline=None)
+@given(SHAPES, st.integers(0, 10**6), st.floats(0.3, 3.0), st.floats(0.3, 0.8))
+def test_row_column_fill_equals_accumulate_reference(shape, seed, blur, level):
+    m = random_mask(seed, shape, blur, level)
+    np.testing.assert_array_equal(region._fill_convex(m), _fill_reference(m))
+
+
+@settings(max_examples=80, deadline=None)
+@given(SHAPES, st.integers(0, 10**6), st.booleans())
+def test_border_distance_equals_edt(shape, seed, full):
+    m = np.ones(shape, dtype=bool) if full else random_mask(seed, shape, 1.0, 0.4)
+    ref = ndi.distance_transform_edt(np.pad(m, 1))[1:-1, 1:-1]
+    got = region.border_distance(m)
+    assert got.dtype == ref.dtype
+    np.testing.assert_array_equal(got, ref)
+
+
+def _reduce_reference(img, factor):
+    x = np.asarray(img, dtype=np.float32)
+    rows, cols = (s // factor * factor for s in x.shape)
+    return x[:rows, :cols].reshape(rows // factor, factor, cols // factor, factor).mean(axis=(1, 3), dtype=np.float32)
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.int8, np.uint16, np.int16])
+@pytest.mark.parametrize("factor", [1, 2, 3, 4])
+def test_integer_block_means_equal_float_means(dtype, factor):
+    info = np.iinfo(dtype)
+    img = np.random.default_rng(factor).integers(info.min, info.max, (37, 50), endpoint=True).astype(dtype)
+    img[:3, :8] = info.max  # the largest block sums
+    got = ridge.reduce(img, factor)
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, _reduce_reference(img, factor))
+
+
+def test_every_block_sum_divides_as_numpy_mean_does():
+    # numpy's mean divides the float32 sum by an intp count (in float64, then rounded to float32);
+    # the fast path divides in float32: the same for every sum a block of 16-bit values can have
+    for n in (4, 9, 16):
+        s = np.arange(-(2**15) * n, 2**16 * n + 1, dtype=np.float32)
+        via_mean = np.empty_like(s)
+        np.true_divide(s, np.intp(n), out=via_mean, casting="unsafe")
+        np.testing.assert_array_equal(s / np.float32(n), via_mean)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.tuples(st.integers(8, 60), st.integers(8, 60)), st.integers(0, 10**6), st.sampled_from([0.7, 1.0, 1.76, 2.8]))
+def test_hessian_equals_skimage_bit_for_bit(shape, seed, sigma):
+    img = ndi.gaussian_filter(np.random.default_rng(seed).random(shape), 1.0).astype(np.float32)
+    for ours, ref in zip(ridge.hessian(img, sigma), hessian_matrix(img, sigma, order="rc", use_gaussian_derivatives=False)):
+        assert ours.dtype == ref.dtype == np.float32
+        np.testing.assert_array_equal(ours, ref)
+
+
+def _ridge_strength_reference(img, sigmas, polarities):
+    """The measure written plainly: each scale's eigenvalues, the winning scale's Hessian kept by copies."""
+    out = {}
+    for pol in polarities:
+        best = [np.zeros(img.shape, dtype=np.float32) for _ in range(4)]
+        for s in sigmas:
+            hrr, hrc, hcc = hessian_matrix(img, s, order="rc", use_gaussian_derivatives=False)
+            half_tr = 0.5 * (hrr + hcc)
+            root = np.sqrt(0.25 * (hrr - hcc) ** 2 + hrc * hrc)
+            r = np.float32(s * s) * np.maximum(root - half_tr if pol == "bright" else half_tr + root, 0.0)
+            win = r > best[0]
+            for k, val in enumerate((r, hrr, hrc, hcc)):
+                np.copyto(best[k], val, where=win)
+        r, hrr, hrc, hcc = best
+        half_tr = 0.5 * (hrr + hcc)
+        root = np.sqrt(0.25 * (hrr - hcc) ** 2 + hrc * hrc)
+        lam = half_tr - root if pol == "bright" else half_tr + root
+        a_r, a_c, b_r, b_c = hrc, lam - hrr, lam - hcc, hrc
+        use_b = (b_r * b_r + b_c * b_c) > (a_r * a_r + a_c * a_c)
+        nr, nc = np.where(use_b, b_r, a_r), np.where(use_b, b_c, a_c)
+        norm = np.sqrt(nr * nr + nc * nc)
+        flat = norm <= 0
+        norm[flat] = 1.0
+        nr, nc = nr / norm, nc / norm
+        nr[flat], nc[flat] = 1.0, 0.0
+        out[pol] = (r, nr, nc)
+    return out
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.tuples(st.integers(8, 70), st.integers(8, 70)), st.integers(0, 10**6), st.floats(0.4, 5.0), st.booleans(),
+       st.sampled_from([("bright",), ("dark",), ("dark", "bright")]))
+def test_ridge_strength_equals_plain_reference(shape, seed, radius, integer, polarities):
+    rng = np.random.default_rng(seed)
+    img = ndi.gaussian_filter(rng.random(shape), rng.uniform(0.5, 2.5))
+    img = (np.round(255 * img) if integer else img).astype(np.float32)
+    img[: shape[0] // 3] = img[0, 0]  # a flat part: R = 0, the normal (1, 0)
+    sigmas = ridge.needle_sigmas(radius)
+    got, ref = ridge.ridge_strength(img, sigmas, polarities), _ridge_strength_reference(img, sigmas, polarities)
+    for pol in polarities:
+        for a, b in zip(got[pol], ref[pol]):
+            assert a.dtype == b.dtype == np.float32
+            np.testing.assert_array_equal(a, b)
+
+
+def _centres_reference(strength, nr, nc):
+    angle = np.mod(np.arctan2(nr, nc), np.pi)
+    q = np.round(angle / (np.pi / 4)).astype(np.int8) % 4
+    p = np.pad(strength, 1, mode="constant")
+    c = p[1:-1, 1:-1]
+    keep = np.zeros(strength.shape, dtype=bool)
+    for k, (dr, dc) in enumerate(((0, 1), (1, 1), (1, 0), (1, -1))):
+        a = p[1 + dr : p.shape[0] - 1 + dr, 1 + dc : p.shape[1] - 1 + dc]
+        b = p[1 - dr : p.shape[0] - 1 - dr, 1 - dc : p.shape[1] - 1 - dc]
+        keep |= (q == k) & (c >= a) & (c >= b)
+    return keep & (strength > 0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.tuples(st.integers(2, 50), st.integers(2, 50)), st.integers(0, 10**6))
+def test_ridge_centres_equal_np_mod_reference(shape, seed):
+    rng = np.random.default_rng(seed)
+    strength = (rng.random(shape) * (rng.random(shape) > 0.3)).astype(np.float32)
+    ang = rng.uniform(-np.pi, np.pi, shape)
+    nr, nc = np.sin(ang).astype(np.float32), np.cos(ang).astype(np.float32)
+    special = np.float32(np.sqrt(0.5))
+    exact = rng.random(shape) < 0.4  # signed zeros, exact axis and diagonal normals: atan2 of +-0, +-pi, +-pi/4 ...
+    nr[exact] = rng.choice(np.array([0.0, -0.0, 1.0, -1.0, special, -special], dtype=np.float32), exact.sum())
+    nc[exact] = rng.choice(np.array([0.0, -0.0, 1.0, -1.0, special, -special], dtype=np.float32), exact.sum())
+    np.testing.assert_array_equal(ridge._ridge_centres(strength, nr, nc), _centres_reference(strength, nr, nc))
+
+
+def test_direction_quantisation_at_every_boundary():
+    # normals whose angle lies within a few hundred float32 steps of each multiple of pi/8: where rounding decides
+    ang = []
+    for k in range(-8, 9):
+        b = np.float32(k * np.pi / 8)
+        step = np.spacing(b) if b else np.float32(1e-30)
+        ang.append(b + np.arange(-300, 301, dtype=np.float32) * step)
+    ang = np.clip(np.concatenate(ang), -np.float32(np.pi), np.float32(np.pi)).astype(np.float64)
+    nr, nc = np.sin(ang).astype(np.float32), np.cos(ang).astype(np.float32)
+    nr, nc = np.r_[nr, 0.0, -0.0, 0.0, -0.0].astype(np.float32), np.r_[nc, -1.0, -1.0, 1.0, 1.0].astype(np.float32)
+    reference = np.round(np.mod(np.arctan2(nr, nc), np.pi) / (np.pi / 4)).astype(np.int8) % 4
+    np.testing.assert_array_equal(ridge._direction(nr, nc), reference)
+    assert len(set(reference.tolist())) == 4
+
+
+@pytest.mark.parametrize("shape, radius", [((140, 176), 1.76), ((40, 30), 2.0), ((12, 50), 1.0), ((9, 9), 3.0)])
+def test_noise_of_a_full_region_equals_the_windowed_reference(shape, radius):
+    smoothed = ndi.gaussian_filter(np.random.default_rng(0).random(shape), 1.0).astype(np.float32)
+    mask = np.ones(shape, dtype=bool)
+    size = max(3, int(round(8 * radius)) | 1)
+    dev = np.abs(smoothed - ndi.uniform_filter(smoothed, size))
+    inner = ndi.minimum_filter(mask.view(np.uint8), size, mode="constant").view(bool)
+    ref = 1.4826 * float(np.median(dev[inner])) if inner.sum() > 16 else 1.4826 * float(np.median(dev[::2, ::2]))
+    assert ridge.image_noise(smoothed, radius, mask) == max(ref, 1e-6)
+
+
+def _ransac_reference(u, v, w, trials, residual_px, rng, entry_uv=None):
+    """RANSAC's trials with the inlier table written as one expression (what ransac_batch computes in place)."""
+    from needlebend.imaging.needle_fit import QuadraticModel, _parabolas
+
+    n = u.size
+    k = 2 if entry_uv is not None else 3
+    p = np.asarray(w, dtype=float) ** 2
+    p = p / p.sum() if p.sum() > 0 else None
+    idx = rng.choice(n, size=(int(trials), k), p=p)
+    u3, v3 = u[idx], v[idx]
+    if entry_uv is not None:
+        u3 = np.column_stack([np.full(len(idx), float(entry_uv[0])), u3])
+        v3 = np.column_stack([np.full(len(idx), float(entry_uv[1])), v3])
+    c0, c1, c2 = _parabolas(u3, v3)
+    ok = np.isfinite(c0) & np.isfinite(c1) & np.isfinite(c2)
+    mu = float(np.mean(u))
+    ct = c1 + 2.0 * c2 * mu
+    c0t = (c0 + mu * (c1 + c2 * mu))[ok, None].astype(np.float32)
+    c1t, c2t = ct[ok, None].astype(np.float32), c2[ok, None].astype(np.float32)
+    uu = (np.asarray(u, dtype=float) - mu).astype(np.float32)[None, :]
+    vv = np.asarray(v, dtype=np.float32)[None, :]
+    dv = vv - (c0t + uu * (c1t + c2t * uu))
+    slope = c1t + np.float32(2.0) * c2t * uu
+    inl = dv * dv < np.float32(residual_px * residual_px) * (1.0 + slope * slope)
+    best = int(np.argmax(inl @ np.asarray(w, dtype=np.float32)))
+    cb = np.flatnonzero(ok)[best]
+    return QuadraticModel((float(c0[cb]), float(c1[cb]), float(c2[cb]))), inl[best]
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10**6), st.integers(20, 600), st.integers(1, 300), st.floats(0.5, 4.0), st.booleans())
+def test_ransac_inlier_table_equals_the_plain_expression(seed, n, trials, resid, entry):
+    from needlebend.imaging.needle_fit import ransac_batch
+
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(0, 520, n)
+    line = rng.random(n) < 0.4
+    v = np.where(line, 150 + 0.4 * u + 2e-4 * u * u + rng.normal(0, 1, n), rng.uniform(0, 420, n))
+    w = rng.uniform(1.5, 6.0, n)
+    e = (0.0, 150.0) if entry else None
+    m1, i1 = ransac_batch(u, v, w, trials, resid, np.random.default_rng(seed), e)
+    m2, i2 = _ransac_reference(u, v, w, trials, resid, np.random.default_rng(seed), e)
+    np.testing.assert_array_equal(m1.coef, m2.coef)
+    np.testing.assert_array_equal(i1, i2)
