@@ -22,6 +22,14 @@ Beyond it (large loads, or k1 < 0)
     where the tissue matters (from negligible against the needle's joint
     stiffness K to dominating it at every joint), every sign change of
     v − v_obs is bracketed and refined, and all roots are returned.
+    The grid is a fixed step of 0.2 in ln k0, not adaptive: with k1 < 0 v(k0)
+    can rise above v(0) by as little as 6e-6 (relative) over a few cells, and
+    a coarser or data-driven grid could step over both roots of such a bump.
+    Its values are taken in one batched call (the compiled
+    :func:`~needlebend.model.sweep_kernel.sweep_grid`, or its numpy form),
+    each the same as one scalar sweep, and kept on the model per
+    (Q, depth, k1): they do not depend on the observation, and
+    :func:`max_deflection` reads the same grid.
 
 SI units throughout.
 """
@@ -93,7 +101,9 @@ def k0_roots(model: LumpedModel, tip_load: float, depth: float, deflection: floa
     if is_monotone(model, q, depth, k1):
         roots = _monotone_root(model, gap, depth, k1, refine)
     else:
-        roots = _scanned_roots(model, gap, depth, k1, refine)
+        grid, values = _scan(model, ev, q, depth, k1)
+        counter[0] += grid.size  # the scan's evaluations, whether made now or kept from an earlier call
+        roots = _scanned_roots(grid, (values - defl) / defl, gap, refine)
     return roots, counter[0], counter[1]
 
 
@@ -121,34 +131,62 @@ def _monotone_root(model, gap, depth, k1, refine) -> list:
     return [refine(lo, hi)]
 
 
-def _scanned_roots(model, gap, depth, k1, refine) -> list:
-    """Every root of gap(ln k0): a grid over the span where the tissue matters, each sign change refined."""
+def _scan(model: LumpedModel, ev, q: float, depth: float, k1: float) -> tuple[np.ndarray, np.ndarray]:
+    """The scan grid in ln k0 and v(e^u) on it, the tip deflection at every grid point (read-only arrays).
+
+    One batched call (the compiled :func:`~needlebend.model.sweep_kernel.sweep_grid`
+    where the work pays for it, else its numpy form), each value the same as
+    one scalar sweep. The values do not depend on the observation, so they are
+    kept on the model per (Q, depth, k1) and shared by :func:`k0_roots` and
+    :func:`max_deflection` (an evaluation fits at one depth for many k1, and
+    checks its observations' reach first for the same).
+    """
+    key = ("k0_scan", float(q), float(depth), float(k1))
+    hit = model._cache.get(key)
+    if hit is not None:
+        return hit
     u_lo, u_hi = _scan_span(model, depth, k1)
-    grid = np.arange(u_lo, u_hi + _SCAN_STEP, _SCAN_STEP).tolist()
-    values = [gap(u) for u in grid]
+    grid = np.arange(u_lo, u_hi + _SCAN_STEP, _SCAN_STEP)
+    if _kernel.active(grid.size * len(ev.weights)):  # the work the point-by-point scan would tally
+        values = np.empty(grid.size)
+        _sk.sweep_grid(ev.w_arr, ev.sp_arr, ev.stiffness, ev.ell, q, grid, values)
+    else:
+        values = _sk.sweep_grid_numpy(ev.w_arr, ev.sp_arr, ev.stiffness, ev.ell, q, grid)
+    grid.flags.writeable = values.flags.writeable = False
+    model._remember(key, (grid, values))
+    return grid, values
+
+
+def _scanned_roots(grid, values, gap, refine) -> list:
+    """Every root of gap(ln k0) from its values on the scan grid: each sign change refined, extrema looked into.
+
+    ``values`` are gap on ``grid``; ``gap`` (scalar) serves the refinement,
+    k0 = 0 and the tail beyond the grid.
+    """
     roots = []
     g0 = gap(-math.inf)  # k0 = 0
     if abs(g0) <= 1e-12:
         roots.append(0.0)
-    for a, b, ga, gb in zip(grid, grid[1:], values, values[1:]):
-        if ga == 0.0:
-            roots.append(math.exp(a))
-        elif ga * gb < 0.0:
-            roots.append(refine(a, b))
-    for i in range(1, len(grid) - 1):  # a local extremum of v(k0) near the observation: two roots in one cell, or a touch
-        g = values[i]
-        if g * values[i - 1] > 0.0 and g * values[i + 1] > 0.0 and abs(g) <= min(abs(values[i - 1]), abs(values[i + 1])):
-            sign = math.copysign(1.0, g)
-            a, b = grid[i - 1], grid[i + 1]
-            from scipy import optimize
+    ga, gb = values[:-1], values[1:]
+    hit = ga == 0.0
+    roots.extend(math.exp(grid[i]) for i in np.flatnonzero(hit))
+    for i in np.flatnonzero(~hit & (ga * gb < 0.0)).tolist():
+        roots.append(refine(float(grid[i]), float(grid[i + 1])))
+    # a local extremum of v(k0) near the observation: two roots in one cell, or a touch
+    g, before, after = values[1:-1], values[:-2], values[2:]
+    extremum = (g * before > 0.0) & (g * after > 0.0) & (np.abs(g) <= np.minimum(np.abs(before), np.abs(after)))
+    for i in (np.flatnonzero(extremum) + 1).tolist():
+        sign = math.copysign(1.0, values[i])
+        a, b = float(grid[i - 1]), float(grid[i + 1])
+        from scipy import optimize
 
-            res = optimize.minimize_scalar(lambda u: sign * gap(u), bounds=(a, b), method="bounded", options={"xatol": 1e-12})
-            g_ext = sign * res.fun
-            if g_ext * g < 0.0:  # the extremum crosses the observation: a root on either side of it
-                roots.extend([refine(a, res.x), refine(res.x, b)])
-            elif abs(g_ext) <= _TOUCH_TOL:
-                roots.append(math.exp(res.x))
-    lo, g_lo = grid[-1], values[-1]
+        res = optimize.minimize_scalar(lambda u: sign * gap(u), bounds=(a, b), method="bounded", options={"xatol": 1e-12})
+        g_ext = sign * res.fun
+        if g_ext * values[i] < 0.0:  # the extremum crosses the observation: a root on either side of it
+            roots.extend([refine(a, res.x), refine(res.x, b)])
+        elif abs(g_ext) <= _TOUCH_TOL:
+            roots.append(math.exp(res.x))
+    lo, g_lo = float(grid[-1]), float(values[-1])
     if g_lo > 0.0:  # still too much deflection with dominant tissue: the decreasing tail beyond the grid
         step = 4.6
         hi = lo + step
@@ -167,25 +205,30 @@ def max_deflection(model: LumpedModel, tip_load: float, depth: float, k1: float)
 
     In the monotone regime it is the no-tissue deflection v(0); beyond it the
     maximum over the scan of ln k0 (see the module docstring), refined by a
-    bounded scalar search around the best grid point.
+    bounded scalar search around the best grid point (kept on the model per
+    (Q, depth, k1), like the scan).
     """
-    raw = model.depth_evaluator(depth, k1).raw
+    ev = model.depth_evaluator(depth, k1)
     q = float(tip_load)
-    sign = math.copysign(1.0, q)
-    v0 = raw(q, 0.0)
     if is_monotone(model, q, depth, k1):
-        return v0
-    u_lo, u_hi = _scan_span(model, depth, k1)
-    grid = np.arange(u_lo, u_hi + _SCAN_STEP, _SCAN_STEP)
-    along = np.array([sign * raw(q, math.exp(u)) for u in grid])
+        return ev.raw(q, 0.0)
+    key = ("k0_max", q, float(depth), float(k1))
+    best = model._cache.get(key)
+    if best is not None:
+        return best
+    sign = math.copysign(1.0, q)
+    v0 = ev.raw(q, 0.0)
+    grid, values = _scan(model, ev, q, depth, k1)
+    along = sign * values
     j = int(np.argmax(along))
     best = max(sign * v0, float(along[j]))
     if 0 < j < grid.size - 1:
         from scipy import optimize
 
         res = optimize.minimize_scalar(
-            lambda u: -sign * raw(q, math.exp(u)), bounds=(grid[j - 1], grid[j + 1]), method="bounded",
+            lambda u: -sign * ev.raw(q, math.exp(u)), bounds=(grid[j - 1], grid[j + 1]), method="bounded",
             options={"xatol": 1e-10},
         )
         best = max(best, -float(res.fun))
+    model._remember(key, sign * best)
     return sign * best

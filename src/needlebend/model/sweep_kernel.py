@@ -19,7 +19,7 @@ import numpy as np
 
 from .kernel import jit
 
-__all__ = ["sweep", "tip_at", "tip_path", "root_k0", "pattern_search_eq14", "family_k0"]
+__all__ = ["sweep", "sweep_grid", "sweep_grid_numpy", "tip_at", "tip_path", "root_k0", "pattern_search_eq14", "family_k0"]
 
 
 @jit
@@ -33,6 +33,55 @@ def sweep(weights, s_pow, stiffness, ell, q, k0):
         side -= ell * math.sin(psi)
         psi += q * arm * weights[j] / (stiffness + k0 * s_pow[j])
     return math.sin(psi) * arm + math.cos(psi) * side
+
+
+@jit
+def sweep_grid(weights, s_pow, stiffness, ell, q, log_k0, out):
+    """:func:`sweep` at k0 = exp(u) for every u of ``log_k0``, into ``out``: the scan in ln k0 of ``k0_roots``.
+
+    Each point takes the same operations in the same order as :func:`sweep`
+    (so the values are bit for bit those of one call per point); the loop
+    over the joints is outside the loop over the points, so that the
+    independent chains of neighbouring points overlap in the CPU rather than
+    wait on each other's sin/cos.
+    """
+    n = log_k0.size
+    k0 = np.empty(n)
+    psi = np.zeros(n)
+    arm = np.zeros(n)
+    side = np.zeros(n)
+    for i in range(n):
+        k0[i] = math.exp(log_k0[i])
+    for j in range(weights.size):
+        w, sp = weights[j], s_pow[j]
+        for i in range(n):
+            p = psi[i]
+            a = arm[i] + ell * math.cos(p)
+            side[i] -= ell * math.sin(p)
+            arm[i] = a
+            psi[i] = p + q * a * w / (stiffness + k0[i] * sp)
+    for i in range(n):
+        out[i] = math.sin(psi[i]) * arm[i] + math.cos(psi[i]) * side[i]
+
+
+def sweep_grid_numpy(weights, s_pow, stiffness, ell, q, log_k0) -> np.ndarray:
+    """:func:`sweep_grid` without the compiler: numpy over the points, one joint at a time (the fallback).
+
+    The same operations per point as the Python reference sweep
+    (``lumped._DepthEvaluator.raw_python``), k0 = exp(u) taken by ``math.exp``
+    as the scalar path does; equal to it wherever numpy's sin/cos are the C
+    library's (to an ulp elsewhere).
+    """
+    u = np.asarray(log_k0, dtype=float)
+    k0 = np.array([math.exp(x) for x in u.tolist()])
+    psi = np.zeros(u.size)
+    arm = np.zeros(u.size)
+    side = np.zeros(u.size)
+    for w, sp in zip(np.asarray(weights, float).tolist(), np.asarray(s_pow, float).tolist()):
+        arm += ell * np.cos(psi)
+        side -= ell * np.sin(psi)
+        psi += q * arm * w / (stiffness + k0 * sp)
+    return np.sin(psi) * arm + np.cos(psi) * side
 
 
 @jit
