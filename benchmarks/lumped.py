@@ -24,6 +24,7 @@ import numpy as np
 from scipy import optimize
 
 import needlebend as nb
+from needlebend.model import k0_roots as kr
 from needlebend.model import kernel
 from needlebend.model.identification import pattern_search
 from needlebend.model.lumped import shape_from_joint_angles, solve_equilibrium_generic
@@ -61,6 +62,54 @@ def naive_pattern_search(model, depth, observed):
     # the baseline stays affordable; the comparison below is per evaluation as well as total
     start = math.log10(model.joint_stiffness / depth**1.5)
     return pattern_search(cost, [start], [start - 12], [start + 12])
+
+
+def scan_tasks(model, observed_at):
+    """The scan in ln k0 beyond the monotone regime: one batched call against one scalar sweep per grid point.
+
+    Two cases: k1 < 0 at this benchmark's load (never monotone), and
+    ``evaluate``'s gelatin load (Q = 3 N at 140 mm: |Q|(d + ℓ)²/EI ≈ 4). The
+    scan is made afresh in every call (the memo on the model dropped) unless
+    the row says it is kept; the baseline evaluates the same grid point by
+    point from Python, as before the batched kernel (alone, and inside
+    ``k0_roots``). Returns (name, call, baseline or None) rows.
+    """
+    def fresh(q, k1):
+        model._cache.pop(("k0_scan", q, DEPTH, k1), None)
+
+    def scalar_scan(model_, ev, q, depth, k1):
+        u_lo, u_hi = kr._scan_span(model_, depth, k1)
+        grid = np.arange(u_lo, u_hi + kr._SCAN_STEP, kr._SCAN_STEP)
+        return grid, np.array([ev.raw(q, math.exp(u)) for u in grid.tolist()])
+
+    def batched_scan(ev, q, k1):
+        fresh(q, k1)
+        return kr._scan(model, ev, q, DEPTH, k1)
+
+    def roots(q, k1, defl, scan):
+        fresh(q, k1)
+        saved, kr._scan = kr._scan, scan
+        try:
+            return kr.k0_roots(model, q, DEPTH, defl, k1)
+        finally:
+            kr._scan = saved
+
+    tasks = []
+    batched = kr._scan
+    for label, q, k1 in (("k1 = -1", Q, -1.0), ("Q = 3 N, k1 = 2", 3.0, 2.0)):
+        ev = model.depth_evaluator(DEPTH, k1)
+        defl = observed_at(q, k1)
+        assert not kr.is_monotone(model, q, DEPTH, k1)
+        assert roots(q, k1, defl, batched)[0] == roots(q, k1, defl, scalar_scan)[0]
+        n_grid = batched_scan(ev, q, k1)[0].size
+        tasks += [
+            (f"scan values alone, {n_grid} points ({label})", lambda ev=ev, q=q, k1=k1: batched_scan(ev, q, k1),
+             lambda ev=ev, q=q, k1=k1: scalar_scan(model, ev, q, DEPTH, k1)),
+            (f"roots, the scan made ({label})", lambda q=q, k1=k1, d=defl: roots(q, k1, d, batched),
+             lambda q=q, k1=k1, d=defl: roots(q, k1, d, scalar_scan)),
+            (f"roots, the scan kept ({label})", lambda q=q, k1=k1, d=defl: kr.k0_roots(model, q, DEPTH, d, k1), None),
+        ]
+    return tasks
 
 
 def main(argv=None) -> int:
@@ -123,6 +172,16 @@ def main(argv=None) -> int:
         base = base or t / n
         print(f"  n = {n:5d}: {t * 1e6:9.2f} µs   ({t / n * 1e9:6.1f} ns per link, ×{t / n / base:4.2f} of n = 50)")
         rows.append({"task": f"one tip deflection at 140 mm, n = {n}", "median_wall_s": t})
+    print("\nk0 roots beyond the monotone regime (k0_roots, n = 50, 140 mm): the scan in ln k0 batched against")
+    print("one scalar sweep per grid point (the way before), same run:")
+    for name, fast, slow in scan_tasks(model, lambda q, k1: model.tip_deflection(DEPTH, q, K0, k1)):
+        t = median_time(fast, r_fast // 2, 5)
+        tc = cpu_median_time(fast, r_fast // 2, 5)
+        ts = median_time(slow, r_fast // 2, 5) if slow else None
+        loop = f"scalar loop {ts * 1e6:9.1f} µs  ×{ts / t:5.1f}" if ts else ""
+        print(f"  {name:46s} {t * 1e6:8.1f} µs ({tc * 1e6:8.1f} µs cpu)  {loop}")
+        rows.append({"task": name, "median_wall_s": t, "median_cpu_s": tc, "scalar_loop_median_wall_s": ts,
+                     "speed_up_over_scalar_loop": ts / t if ts else None})
     path = write_results("lumped", [dict(r, kernel=kernel.kernel_name()) for r in rows])
     print(f"\nfigures written to {path}")
     print("all targets met" if ok else "SOME TARGETS MISSED")

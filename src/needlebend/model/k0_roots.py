@@ -23,8 +23,8 @@ Beyond it (large loads, or k1 < 0)
     stiffness K to dominating it at every joint), every sign change of
     v − v_obs is bracketed and refined, and all roots are returned.
     The grid is a fixed step of 0.2 in ln k0, not adaptive: with k1 < 0 v(k0)
-    can rise above v(0) by as little as 6e-6 (relative) over a few cells, and
-    a coarser or data-driven grid could step over both roots of such a bump.
+    can rise above v(0), in places by only a few 1e-6 (relative), and a
+    coarser or data-driven grid could step over both roots of such a bump.
     Its values are taken in one batched call (the compiled
     :func:`~needlebend.model.sweep_kernel.sweep_grid`, or its numpy form),
     each the same as one scalar sweep, and kept on the model per
