@@ -63,8 +63,10 @@ def _out_folder(path: str, force: bool, flag: str = "--out", inputs=()) -> Path:
               help="Render ultrasound (and, for the phantoms, camera) frames and measure the deflections from them.")
 @click.option("--us-step-mm", type=_STEP_MM, default=1.0, show_default=True, help="With --images: an ultrasound frame every this many mm.")
 @click.option("--camera-step-mm", type=_STEP_MM, default=2.0, show_default=True, help="With --images: a camera frame every this many mm.")
+@click.option("--jobs", type=Integer(1, 64), default=2, show_default=True,
+              help="With --images: processes rendering and measuring the images, 1–64 (the dataset does not depend on it).")
 @click.option("--force", is_flag=True, help="Write into a non-empty --out folder.")
-def simulate_cmd(preset, insertions, out, seed, probe_plane_mm, images, us_step_mm, camera_step_mm, force):
+def simulate_cmd(preset, insertions, out, seed, probe_plane_mm, images, us_step_mm, camera_step_mm, jobs, force):
     """Simulate insertions with the ground-truth simulator and write a dataset.
 
     Without --images the measured deflections are the truth plus the documented noise; with --images they are
@@ -89,7 +91,7 @@ def simulate_cmd(preset, insertions, out, seed, probe_plane_mm, images, us_step_
         try:
             path = simulate_experiment(p, insertions, folder, seed=seed, force=force,
                                        probe_plane_depth=probe_plane_mm * 1e-3 if probe_plane_mm > 0 else None, measure=measure,
-                                       progress=lambda done, total: bar.update(task, completed=done))
+                                       progress=lambda done, total: bar.update(task, completed=done), workers=jobs)
         except (ValueError, FileExistsError) as exc:
             raise click.UsageError(str(exc).splitlines()[0]) from None
     how = "deflections measured from images" if images else "deflections from the noise model"

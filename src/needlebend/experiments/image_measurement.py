@@ -5,7 +5,8 @@ Image measurement (:class:`ImageMeasurement`)
 Tissue frame: x along the insertion axis from the surface, y lateral along
 the tip load, z out of the bending plane. Three image sequences per
 insertion, each one PLUS sequence metafile ``images/<id>/<column>.mha``
-(zlib-compressed, :func:`needlebend.imaging.io.write_plus_metafile`): per frame
+(:func:`needlebend.imaging.io.write_plus_metafile`, uncompressed: zlib saves under 20 % on speckle and
+camera noise and would cost more time than rendering the frames): per frame
 the timestamp (depth / 5 mm/s, nominal: the simulation is quasi-static), an
 ``ImageToTissue`` transform (the probe or camera pose, mm) and
 ``ImageStatus``. Table cells name a frame as ``path#k`` (k from 0).
@@ -63,7 +64,7 @@ from .presets import Preset
 from .simulator import Insertion
 from .tip_measurement import PROBE_SPEC, MeasurementContext, NoisyTipMeasurement
 
-__all__ = ["FASCIA_BELOW", "FRAME_SPEED", "CameraView", "ImageMeasurement", "TransverseView", "frame_reference",
+__all__ = ["FASCIA_BELOW", "FRAME_SPEED", "CameraView", "ImageJob", "ImageMeasurement", "TransverseView", "frame_reference",
            "image_pipeline_available"]
 
 
@@ -175,6 +176,25 @@ def _arc_curvature(y0: float, heading: float, length: float, y_tip: float) -> fl
     return brentq(end, -lim, lim, xtol=1e-12)
 
 
+def _whole_frame(img: np.ndarray) -> tuple[int, int, int, int] | None:
+    """The whole frame as an ROI when its scan region is the whole frame, else None (detect in every frame).
+
+    A camera sees its whole frame: the scan region found in an insertion's first camera frame
+    (:func:`needlebend.imaging.region.find_scan_region`, what ``segment`` would detect in each) is the image
+    itself, and it is passed on as the ROI instead of being detected again in every frame.
+    """
+    from ..imaging.region import find_scan_region
+
+    try:
+        region = find_scan_region(img)
+    except ValueError:
+        return None
+    rows, cols = img.shape
+    if region.bbox_px != (0, 0, cols, rows) or not region.mask.all():
+        return None
+    return (0, 0, cols, rows)
+
+
 def _image_to_tissue(kind: str, plane_mm: float = 0.0) -> np.ndarray:
     """4 x 4 ImageToTissue transform (mm): transverse (x_img, y_img) = (y, z) at x = plane; longitudinal identity."""
     if kind == "transverse":
@@ -202,7 +222,8 @@ class ImageMeasurement:
     transverse : TransverseView
     camera : CameraView
     compress : bool
-        zlib-compress the PLUS metafiles.
+        zlib-compress the PLUS metafiles (off: the frames are noise-like, zlib keeps over 80 % of their bytes
+        and takes a third of a second an insertion, then as long again when the dataset is validated).
     """
 
     tip_source: str = "ultrasound"
@@ -213,7 +234,7 @@ class ImageMeasurement:
     follow: bool = True
     transverse: TransverseView = TransverseView()
     camera: CameraView = CameraView()
-    compress: bool = True
+    compress: bool = False
 
     def __post_init__(self):
         if self.tip_source not in ("ultrasound", "camera"):
@@ -279,21 +300,34 @@ class ImageMeasurement:
 
     # ------------------------------------------------------------------ the measurement
     def __call__(self, insertion: Insertion, rng: np.random.Generator, context: MeasurementContext) -> dict:
+        return self.prepare(insertion, rng, context)()
+
+    def prepare(self, insertion: Insertion, rng: np.random.Generator, context: MeasurementContext) -> "ImageJob":
+        """Draw from ``rng`` what the measurement draws, and return the image work as a job (``job()`` -> columns).
+
+        ``measure(insertion, rng, context)`` is ``prepare(insertion, rng, context)()``. The job holds its own
+        child generator, so that jobs may run later or in other processes
+        (:func:`needlebend.experiments.simulate.simulate_experiment` with ``workers``) with the same result.
+        """
         # the images get their own child stream; the experiment's stream advances exactly as under the
         # default noise model, so that one seed gives the same tissues, loads and sensor noise with or without images
         sub = rng.spawn(1)[0]
         NoisyTipMeasurement(PROBE_SPEC)(insertion, rng, context)
+        return ImageJob(self, insertion, sub, context)
+
+    def measure_images(self, insertion: Insertion, rng: np.random.Generator, context: MeasurementContext) -> dict:
+        """Render, write and measure every image sequence of one insertion from the child generator ``rng``."""
         n = insertion.depth.size
         cols: dict = {}
         context.image_dir.mkdir(parents=True, exist_ok=True)
         if self.tip_source == "ultrasound" or self.follow:
             idx = _on_step(insertion.depth, self.us_step)
             defl, refs = self._transverse(insertion, idx, insertion.tip_lateral[idx], insertion.tip_axial[idx]
-                                          + insertion.depth[idx] - insertion.needle.length, "us_image", sub, context)
+                                          + insertion.depth[idx] - insertion.needle.length, "us_image", rng, context)
             cols["tip_deflection_mm" if self.tip_source == "ultrasound" else "us_tip_deflection_mm"] = defl
             cols["us_image"] = refs
         if self.tip_source == "camera":
-            cols["tip_deflection_mm"], cols["camera_image"] = self._camera(insertion, sub, context)
+            cols["tip_deflection_mm"], cols["camera_image"] = self._camera(insertion, rng, context)
         if context.probe_plane_depth is not None:
             shaft = insertion.shaft_lateral_at(context.probe_plane_depth)
             idx = np.intersect1d(_on_step(insertion.depth, self.us_step), np.flatnonzero(np.isfinite(shaft)))
@@ -303,7 +337,7 @@ class ImageMeasurement:
                 seen = np.flatnonzero(np.isfinite(tip[: idx[0] + 1]))
                 start = float(tip[seen[-1]]) * 1e-3 if seen.size else 0.0
                 defl, refs = self._transverse(insertion, idx, shaft[idx], np.full(idx.size, context.probe_plane_depth),
-                                              "probe_image", sub, context, start_lateral=start)
+                                              "probe_image", rng, context, start_lateral=start)
             else:
                 defl, refs = np.full(n, np.nan), [None] * n
             cols["probe_deflection_mm"] = defl
@@ -378,10 +412,12 @@ class ImageMeasurement:
                                       curvature_per_m=kappa, inserted_length_m=length, needle_radius_m=nd.outer_radius,
                                       noise=cv.noise, lines=lines)
             img, _ = longitudinal_image(scene, rng)
+            if not frames:
+                roi = _whole_frame(img)
             frames.append(img)
             try:
                 seg = segment(img, h, entry_px=tuple(cv.entry_px), inserted_length_m=d, polarity="dark",
-                              origin_m=cv.origin, settings=settings)
+                              origin_m=cv.origin, settings=settings, roi=roi, scan_region="auto" if roi is None else "none")
             except ValueError:  # no needle found (short needles at shallow depths): an empty cell
                 continue
             defl[j] = seg.tip_m[1] * 1e3
@@ -391,6 +427,23 @@ class ImageMeasurement:
             for k, j in enumerate(idx):
                 refs[j] = frame_reference(rel, k)
         return defl, refs
+
+
+@dataclass(frozen=True)
+class ImageJob:
+    """The image work of one insertion (:meth:`ImageMeasurement.prepare`): ``job()`` returns its table columns.
+
+    Picklable (the measurement, the insertion, its own child generator and the context), so that it may run in
+    another process with the same result.
+    """
+
+    measurement: ImageMeasurement
+    insertion: Insertion
+    rng: np.random.Generator
+    context: MeasurementContext
+
+    def __call__(self) -> dict:
+        return self.measurement.measure_images(self.insertion, self.rng, self.context)
 
 
 #: Modules of the image pipeline (issue 4): a package, or the flat modules it is being built as.

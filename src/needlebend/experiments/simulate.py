@@ -148,23 +148,33 @@ def _metadata(preset: Preset, seed, n, probe_plane, thin: ThinSample, settings: 
     }
 
 
-def _insertion_table(ins_id: str, preset: Preset, tissue, st: SolverSettings, rng: np.random.Generator, measure,
-                     ctx: MeasurementContext, thin_sample: ThinSample) -> InsertionTable:
-    """One simulated insertion as a table (the draws from ``rng`` in a fixed order: the same seed, the same dataset)."""
+@dataclass(frozen=True)
+class _Drawn:
+    """One insertion's simulation and every draw from the experiment's generator; the measurement may be pending."""
+
+    ins_id: str
+    insertion: object
+    measured: object  # the measurement's columns, or a job returning them (``measure.prepare``)
+    sensors: dict
+    axial: dict
+    truth: dict
+
+
+def _draw_insertion(ins_id: str, preset: Preset, tissue, st: SolverSettings, rng: np.random.Generator, measure,
+                    ctx: MeasurementContext, thin_sample: ThinSample, defer: bool) -> _Drawn:
+    """Simulate one insertion and make its draws from ``rng`` in a fixed order (the same seed, the same dataset).
+
+    With ``defer`` and a measurement that has ``prepare`` (:meth:`ImageMeasurement.prepare`), the measurement
+    makes its draws here and its work is returned as a job, to be run later.
+    """
     depths = preset.depths
-    probe_plane_depth = ctx.probe_plane_depth
     ins = simulate_insertion(preset.needle, tissue, depths, settings=st)
-    cols = {"depth_mm": depths * 1e3}
-    measured = measure(ins, rng, ctx)
-    cols["tip_deflection_mm"] = measured.pop("tip_deflection_mm")
-    cols["true_tip_deflection_mm"] = ins.tip_lateral * 1e3
-    if probe_plane_depth is not None:
-        cols["true_probe_deflection_mm"] = ins.shaft_lateral_at(probe_plane_depth) * 1e3
+    prepare = getattr(measure, "prepare", None) if defer else None
+    measured = prepare(ins, rng, ctx) if callable(prepare) else measure(ins, rng, ctx)
     n = depths.size
-    cols["force_y_n"] = ins.sensor_force() + FORCE_NOISE * rng.standard_normal(n)
-    cols["moment_x_nm"] = ins.sensor_moment(0.0) + MOMENT_NOISE * rng.standard_normal(n)
-    cols["axial_force_n"] = ins.base_axial_force + FORCE_NOISE * rng.standard_normal(n)
-    cols.update(measured)
+    sensors = {"force_y_n": ins.sensor_force() + FORCE_NOISE * rng.standard_normal(n),
+               "moment_x_nm": ins.sensor_moment(0.0) + MOMENT_NOISE * rng.standard_normal(n),
+               "axial_force_n": ins.base_axial_force + FORCE_NOISE * rng.standard_normal(n)}
     thin_layer = tissue.layers[preset.thin_sample_layer]
     axial = synthetic_axial_recording(
         thickness=thin_sample.thickness,
@@ -187,7 +197,40 @@ def _insertion_table(ins_id: str, preset: Preset, tissue, st: SolverSettings, rn
         "path_y_mm": ins.path_y * 1e3,
         "tip_load_n": ins.tip_load,
     }
-    return InsertionTable(ins_id, cols, axial_cols, truth)
+    return _Drawn(ins_id, ins, measured, sensors, axial_cols, truth)
+
+
+def _table(drawn: _Drawn, measured: dict, probe_plane_depth) -> InsertionTable:
+    """The insertion's table: depth, measured and true deflections, sensors, then the measurement's other columns."""
+    ins = drawn.insertion
+    measured = dict(measured)
+    cols = {"depth_mm": drawn.truth["depth_mm"]}
+    cols["tip_deflection_mm"] = measured.pop("tip_deflection_mm")
+    cols["true_tip_deflection_mm"] = ins.tip_lateral * 1e3
+    if probe_plane_depth is not None:
+        cols["true_probe_deflection_mm"] = ins.shaft_lateral_at(probe_plane_depth) * 1e3
+    cols.update(drawn.sensors)
+    cols.update(measured)
+    return InsertionTable(drawn.ins_id, cols, drawn.axial, drawn.truth)
+
+
+def _run_jobs(drawn_iter, workers: int, progress, total: int) -> list:
+    """(drawn, columns) in order: pending jobs run in ``workers`` processes while the next insertions are drawn."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    # fork: the workers start at once with the modules already imported (spawn would import numpy and scipy again)
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    out, futures = [], []
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        for drawn in drawn_iter:
+            m = drawn.measured
+            futures.append((drawn, pool.submit(m) if callable(m) else None))
+        for done, (drawn, fut) in enumerate(futures, start=1):
+            out.append((drawn, fut.result() if fut is not None else drawn.measured))
+            if progress is not None:
+                progress(done, total)
+    return out
 
 
 def simulate_experiment(
@@ -202,6 +245,7 @@ def simulate_experiment(
     settings: SolverSettings | None = None,
     thin_sample: ThinSample = ThinSample(),
     progress: Callable[[int, int], None] | None = None,
+    workers: int = 1,
 ) -> Path:
     """Simulate ``n_insertions`` insertions of a preset and write them as a dataset.
 
@@ -226,6 +270,10 @@ def simulate_experiment(
     thin_sample : ThinSample
     progress : callable, optional
         Called as ``progress(done, total)`` after each insertion.
+    workers : int
+        1 … 64 processes for the measurement's work (the images of :class:`ImageMeasurement`), one insertion
+        per task, while the next insertions are simulated; 1: everything in this process. The dataset does not
+        depend on it (each insertion's images draw from their own child generator).
 
     Returns
     -------
@@ -239,22 +287,35 @@ def simulate_experiment(
         raise ValueError(f"insertions must be an integer in [1, 1000] (got {n_insertions!r})")
     if probe_plane_depth is not None and not 0 < probe_plane_depth < preset.final_depth:
         raise ValueError(f"probe plane depth must be in (0, {preset.final_depth * 1e3:g}) mm (got {probe_plane_depth * 1e3:g})")
+    if not isinstance(workers, (int, np.integer)) or isinstance(workers, bool) or not 1 <= workers <= 64:
+        raise ValueError(f"workers must be an integer in [1, 64] (got {workers!r})")
     out = check_output_folder("out", out, force=force, create=False)  # created once the inputs are checked
     st = settings or SolverSettings()
     rng = np.random.default_rng(seed)
     measure = measure or NoisyTipMeasurement(preset.measurement)
     describe = getattr(measure, "describe", None)
     blocks = describe(preset, probe_plane_depth) if callable(describe) else {}
-    tables, draws = [], []
+    draws = []
     width = max(2, len(str(n_insertions)))
-    for i in range(n_insertions):
-        ins_id = f"{i + 1:0{width}d}"
-        tissue, drawn = sample_tissue(preset, rng)
-        ctx = MeasurementContext(ins_id, out / "images" / ins_id, out, probe_plane_depth, overwrite=force)
-        tables.append(_insertion_table(ins_id, preset, tissue, st, rng, measure, ctx, thin_sample))
-        draws.append({"id": ins_id, **drawn})
-        if progress is not None:
-            progress(i + 1, n_insertions)
+    defer = workers > 1 and callable(getattr(measure, "prepare", None))
+
+    def drawn_insertions():
+        for i in range(n_insertions):
+            ins_id = f"{i + 1:0{width}d}"
+            tissue, drawn = sample_tissue(preset, rng)
+            ctx = MeasurementContext(ins_id, out / "images" / ins_id, out, probe_plane_depth, overwrite=force)
+            draws.append({"id": ins_id, **drawn})
+            yield _draw_insertion(ins_id, preset, tissue, st, rng, measure, ctx, thin_sample, defer)
+
+    if defer:
+        done = _run_jobs(drawn_insertions(), min(int(workers), n_insertions), progress, n_insertions)
+    else:
+        done = []
+        for k, d in enumerate(drawn_insertions(), start=1):
+            done.append((d, d.measured))
+            if progress is not None:
+                progress(k, n_insertions)
+    tables = [_table(d, measured, probe_plane_depth) for d, measured in done]
     meta = _metadata(preset, seed, n_insertions, probe_plane_depth, thin_sample, st, draws)
     meta.update(blocks)
     # the folder was checked above (empty, or force); the measurement may have written images into it since

@@ -59,6 +59,7 @@ centre of pixel (0, 0) is at (0, 0) m. SI units throughout; names ending in
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -318,10 +319,20 @@ def _speckle_rms(sigma_px) -> float:
     return float(np.sqrt(np.sum(g * g)))
 
 
+@functools.lru_cache(maxsize=16)
+def _scene_constants(scene: TransverseScene):
+    """What every frame of a scene shares: clutter, sqrt(echogenicity), speckle RMS, depth attenuation (read-only)."""
+    clutter, echo = _clutter_field(scene)
+    depth_cm = np.arange(scene.shape_px[0])[:, None] * scene.pixel_spacing_m * 100.0
+    gain = 10.0 ** (-scene.attenuation_db_per_cm * depth_cm / 20.0)
+    arrays = (clutter, np.sqrt(echo), gain)
+    for a in arrays:
+        a.setflags(write=False)
+    return (*arrays, _speckle_rms(scene.psf_sigma_px))
+
+
 def _compress(scene: TransverseScene, env: np.ndarray) -> np.ndarray:
-    rows = scene.shape_px[0]
-    depth_cm = np.arange(rows)[:, None] * scene.pixel_spacing_m * 100.0
-    env = env * 10.0 ** (-scene.attenuation_db_per_cm * depth_cm / 20.0)
+    env = env * _scene_constants(scene)[2]
     db = 20.0 * np.log10(np.maximum(env, 1e-12))
     grey = np.clip(db / scene.dynamic_range_db + scene.tissue_grey, 0.0, 1.0)
     return np.round(grey * 255.0).astype(np.uint8)
@@ -362,10 +373,10 @@ def transverse_frame(
     else:
         rho = scene.speckle_correlation
         w = rho * scatterers + math.sqrt(1.0 - rho * rho) * fresh
-    clutter, echo = _clutter_field(scene)
-    tissue = np.sqrt(echo) * w
+    clutter, sqrt_echo, _, rms = _scene_constants(scene)
+    tissue = sqrt_echo * w
     speckle = ndi.gaussian_filter(tissue.real, sig) + 1j * ndi.gaussian_filter(tissue.imag, sig)
-    speckle /= _speckle_rms(sig)
+    speckle /= rms
     total = speckle + clutter
     if visible > 0:
         xs, ys, ws, vis = _needle_echo_points(scene, centre_m, visible)
@@ -540,7 +551,8 @@ def _band_coverage(shape, points: np.ndarray, half_width: float, flat_end: bool 
         return out
     gy, gx = np.mgrid[r0:r1, c0:c1]
     pix = np.column_stack([gx.ravel(), gy.ravel()]).astype(float)
-    dist, idx = cKDTree(points).query(pix)
+    # pixels beyond half_width + 0.5 are not covered: the bounded query skips them (dist inf, idx len(points))
+    dist, idx = cKDTree(points).query(pix, distance_upper_bound=half_width + 0.5)
     cover = np.clip(half_width + 0.5 - dist, 0.0, 1.0)
     if flat_end:
         tangent = points[-1] - points[-2]
