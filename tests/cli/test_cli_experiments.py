@@ -62,6 +62,7 @@ def test_simulate_never_overwrites_without_force(app, simulated):
         (["simulate", "--preset", "jelly", "--out", "x"], "jelly"),
         (["simulate", "--preset", "gelatin", "--out", "x", "--images", "--us-step-mm", "0"], "--us-step-mm must be in [0.1, 20] mm"),
         (["simulate", "--preset", "gelatin", "--out", "x", "--images", "--camera-step-mm", "50"], "--camera-step-mm must be in [0.1, 20]"),
+        (["simulate", "--preset", "gelatin", "--out", "x", "--images", "--jobs", "0"], "--jobs must be in [1, 64] (got 0)"),
     ],
 )
 def test_simulate_bad_input(app, tmp_path, args, text):

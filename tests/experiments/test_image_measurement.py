@@ -269,3 +269,75 @@ def test_demo_chain_is_registered_on_the_main_command(capsys, tmp_path):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["error: --sampled-depth-mm must be in (0, 140] mm, the final depth (got 500)"]
+
+
+# ---------------------------------------------------------------------- the same dataset, however it is run
+def test_workers_give_the_same_dataset(tmp_path):
+    """Two processes (the images of each insertion as a job with its own child generator) or one: the same files."""
+    m = ImageMeasurement.for_preset(PRESETS["gelatin"], us_step=4e-3, camera_step=8e-3)
+    one = simulate_experiment("gelatin", 3, tmp_path / "one", seed=3, measure=m)
+    done = []
+    two = simulate_experiment("gelatin", 3, tmp_path / "two", seed=3, measure=m, workers=2,
+                              progress=lambda k, n: done.append((k, n)))
+    assert done == [(1, 3), (2, 3), (3, 3)]
+    for rel in ("insertions/01.csv", "insertions/02.csv", "insertions/03.csv", "axial/03.csv", "truth/02.npz"):
+        assert (one / rel).read_bytes() == (two / rel).read_bytes(), rel
+    for ins in ("01", "02", "03"):
+        for col in ("us_image", "probe_image", "camera_image"):
+            a, b = (read_sequence(r / "images" / ins / f"{col}.mha") for r in (one, two))
+            np.testing.assert_array_equal(a.frames, b.frames)
+    tips = dataset.load(two).insertions[2].tip_deflection
+    assert np.isfinite(tips).sum() > 10  # measured frames, not empty cells
+
+
+@pytest.mark.parametrize("workers", [0, 65, 1.5, True])
+def test_workers_must_be_an_integer_in_range(tmp_path, workers):
+    with pytest.raises(ValueError, match=r"workers must be an integer in \[1, 64\]"):
+        simulate_experiment("gelatin", 1, tmp_path / "e", workers=workers)
+    assert not (tmp_path / "e").exists()
+
+
+def test_prepare_draws_like_the_measurement_and_defers_the_images(tmp_path):
+    """prepare() advances the experiment's generator as a call does; the job writes and measures the same columns."""
+    from needlebend.experiments.presets import nominal_tissue
+    from needlebend.experiments.simulator import simulate_insertion
+    from needlebend.experiments.tip_measurement import MeasurementContext
+
+    p = PRESETS["biological"]
+    ins = simulate_insertion(p.needle, nominal_tissue(p), p.depths[::10])
+    m = ImageMeasurement.for_preset(p, us_step=10e-3)
+    ra, rb = np.random.default_rng(4), np.random.default_rng(4)
+    ctx = {k: MeasurementContext("01", tmp_path / k / "images" / "01", tmp_path / k, 0.04) for k in "ab"}
+    cols = m(ins, ra, ctx["a"])
+    job = m.prepare(ins, rb, ctx["b"])
+    assert ra.random() == rb.random()  # the experiment's stream is where the call left it
+    assert not (tmp_path / "b").exists()  # nothing rendered yet
+    import pickle
+
+    later = pickle.loads(pickle.dumps(job))()  # as a worker process runs it
+    assert later.keys() == cols.keys()
+    for k in ("tip_deflection_mm", "probe_deflection_mm"):
+        np.testing.assert_array_equal(later[k], cols[k])
+    assert np.isfinite(cols["tip_deflection_mm"]).sum() >= 10
+
+
+def test_camera_frames_are_their_own_scan_region():
+    """The scan region found in a camera frame is the frame: passed on as the ROI, segment gives the same tip."""
+    from needlebend.experiments.image_measurement import _whole_frame
+    from needlebend.imaging.longitudinal import SegmentSettings, segment
+    from needlebend.imaging.synthetic import LongitudinalScene, longitudinal_image
+
+    cv = CameraView()
+    scene = LongitudinalScene(shape_px=cv.shape_px, pixel_spacing_m=cv.pixel_spacing, polarity="dark", entry_px=cv.entry_px,
+                              curvature_per_m=1.5, inserted_length_m=0.09, noise=cv.noise)
+    img, truth = longitudinal_image(scene, 3)
+    roi = _whole_frame(img)
+    assert roi == (0, 0, img.shape[1], img.shape[0])
+    kw = dict(entry_px=cv.entry_px, inserted_length_m=0.09, polarity="dark", settings=SegmentSettings())
+    auto = segment(img, cv.pixel_spacing, **kw)
+    given = segment(img, cv.pixel_spacing, roi=roi, scan_region="none", **kw)
+    np.testing.assert_array_equal(auto.tip_px, given.tip_px)
+    assert np.hypot(*(auto.tip_px - truth.tip_px)) < 1.0
+    framed = np.zeros((img.shape[0] + 40, img.shape[1] + 40), dtype=np.uint8)  # a dark margin: a scan region inside
+    framed[20:-20, 20:-20] = img
+    assert _whole_frame(framed) is None
