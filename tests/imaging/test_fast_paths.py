@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy import ndimage as ndi
 from skimage.feature import hessian_matrix
@@ -37,7 +37,7 @@ def test_box_erosion_dilation_equal_scipy_filters(shape, seed, blur, level, size
 
 
 @settings(max_examples=80, deadline=None)
-@given(st.tuples(st.integers(2, 30), st.integers(2, 30)), st.integers(0, 10**6))
+@given(SHAPES, st.integers(0, 10**6))
 def test_3x3_extremes_equal_scipy_filters(shape, seed):
     img = np.random.default_rng(seed).random(shape).astype(np.float32)
     img[img < 0.2] = 0.2  # ties
@@ -218,6 +218,8 @@ def _ransac_reference(u, v, w, trials, residual_px, rng, entry_uv=None):
         v3 = np.column_stack([np.full(len(idx), float(entry_uv[1])), v3])
     c0, c1, c2 = _parabolas(u3, v3)
     ok = np.isfinite(c0) & np.isfinite(c1) & np.isfinite(c2)
+    if not np.any(ok):
+        return None, np.zeros(n, dtype=bool)
     mu = float(np.mean(u))
     ct = c1 + 2.0 * c2 * mu
     c0t = (c0 + mu * (c1 + c2 * mu))[ok, None].astype(np.float32)
@@ -234,6 +236,7 @@ def _ransac_reference(u, v, w, trials, residual_px, rng, entry_uv=None):
 
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 10**6), st.integers(20, 600), st.integers(1, 300), st.floats(0.5, 4.0), st.booleans())
+@example(2, 20, 1, 1.0, False)  # one trial, a degenerate sample: no model
 def test_ransac_inlier_table_equals_the_plain_expression(seed, n, trials, resid, entry):
     from needlebend.imaging.needle_fit import ransac_batch
 
@@ -245,5 +248,7 @@ def test_ransac_inlier_table_equals_the_plain_expression(seed, n, trials, resid,
     e = (0.0, 150.0) if entry else None
     m1, i1 = ransac_batch(u, v, w, trials, resid, np.random.default_rng(seed), e)
     m2, i2 = _ransac_reference(u, v, w, trials, resid, np.random.default_rng(seed), e)
-    np.testing.assert_array_equal(m1.coef, m2.coef)
+    assert (m1 is None) == (m2 is None)
+    if m1 is not None:
+        np.testing.assert_array_equal(m1.coef, m2.coef)
     np.testing.assert_array_equal(i1, i2)
