@@ -19,9 +19,16 @@ the preset's mean tip load Q̄, not the insertion's draws.
 3. The path-memory model given the simulator's parameters against the
    simulator, with flips at 50 and 90 mm (single-layer tissues).
 4. Speed: the path-memory forward model 0–140 mm at 1 mm (a new k each
-   call: nothing cached), planning one and up to three flips.
+   call: nothing cached; and with two layers), planning one and up to three flips.
 
-Run: ``.venv/bin/python benchmarks/steering.py [--insertions 10] [--quick]`` (about 25 min on 2 shared cores; ``--quick``: 3 insertions per tissue).
+Items 1 and 2 also run with the layered path-memory model (a boundary
+searched for and kept when the BIC prefers it; replanned from 30 mm only:
+from 40 mm the first flip is made at once, at the band's end, and nothing is
+left to decide). ``benchmarks/steering_reach.py`` gives the truth's best for
+item 2.
+
+Run: ``PYTHONPATH=src .venv/bin/python benchmarks/steering.py [--insertions 10] [--quick]`` (about 40 min on 2 shared
+cores; ``--quick``: 3 insertions per tissue).
 Medians and maxima over insertions; the figures depend on the machine (printed first).
 """
 
@@ -37,7 +44,7 @@ from needlebend.experiments.simulator import simulate_insertion
 from needlebend.experiments.tip_measurement import PROBE_SPEC, NoisyTipMeasurement
 from needlebend.model.identification import identify_fixed_plane
 from needlebend.model.lumped import LumpedModel
-from needlebend.model.path_fit import identify_path
+from needlebend.model.path_fit import identify_layered_path, identify_path
 from needlebend.model.path_memory import PathMemoryModel
 from needlebend.model.planning import plan
 
@@ -47,13 +54,27 @@ PLANE, TARGET = 0.040, 0.140
 DEPTHS = np.round(np.arange(0.0, TARGET + 1e-9, 1e-3), 6)
 
 
+def insertions(seed, n):
+    """The benchmark's insertions, n per tissue: (name, preset, tissue, fixed-probe rng, steering rng).
+
+    One seeded generator draws them in order, so every script that uses this
+    sees the same insertions and measurement noise for the same seed.
+    """
+    rng = np.random.default_rng(seed)
+    for name, preset in PRESETS.items():
+        for _ in range(n):
+            tissue, _ = sample_tissue(preset, rng)
+            probe = np.random.default_rng(rng.integers(2**32))
+            yield name, preset, tissue, probe, np.random.default_rng(rng.integers(2**32))
+
+
 def simulate(needle, tissue, flips=()):
     """Truth sampled every 1 mm, with the bevel flipped at ``flips`` (m)."""
     return simulate_insertion(needle, tissue, DEPTHS, flips=tuple(flips))
 
 
 def fixed_probe(preset, ins, rng):
-    """Max |published − true| tip after 60 mm, (lumped, path memory), m."""
+    """Max |published − true| tip after 60 mm, (lumped, path memory, path memory with a boundary searched), m."""
     needle, q = preset.needle, preset.tip_load
     frames = np.round(np.arange(PLANE, TARGET + 1e-9, 2e-3), 6)
     idx = np.searchsorted(DEPTHS, frames - 1e-9)
@@ -62,7 +83,7 @@ def fixed_probe(preset, ins, rng):
     shaft[0] = truth_tip[0]  # the crossing frame: the tip is in the plane
     seen = NoisyTipMeasurement.observe(shaft, PROBE_SPEC, rng)
     lumped, memory = LumpedModel(needle, 50), PathMemoryModel(needle)
-    errors = {"lumped": [], "path-memory": []}
+    errors = {"lumped": [], "path-memory": [], "layers": []}
     obs, start = [], None
     for d, v, true in zip(frames, seen, truth_tip):
         if math.isfinite(v):
@@ -77,34 +98,45 @@ def fixed_probe(preset, ins, rng):
         except ValueError:
             lum = math.nan
         pm = identify_path(memory, q, o, plane_depth=PLANE)
+        lay = identify_layered_path(memory, q, o, plane_depth=PLANE)
         if d >= 0.060 - 1e-9:
             errors["lumped"].append(abs(lum - true))
             errors["path-memory"].append(abs(float(pm.tip_path(d)) - true))
-    return max(errors["lumped"]), max(errors["path-memory"])
+            errors["layers"].append(abs(float(lay.tip_path(d)) - true))
+    return max(errors["lumped"]), max(errors["path-memory"]), max(errors["layers"])
 
 
-def tip_observations(preset, ins, rng, upto):
-    d = np.round(np.arange(0.010, upto + 1e-9, 2e-3), 6)
-    v = NoisyTipMeasurement.observe(ins.tip_lateral[np.searchsorted(DEPTHS, d - 1e-9)], preset.measurement, rng)
-    ok = np.isfinite(v)
+def tip_observations(preset, ins, seed, upto):
+    """Tip observations every 2 mm from 10 mm to ``upto`` (m) of insertion ``ins``.
+
+    The measurement noise of each depth is drawn once per ``seed`` (over the
+    whole 10–140 mm grid), so a replanning sees the same earlier frames again.
+    """
+    d = np.round(np.arange(0.010, TARGET + 1e-9, 2e-3), 6)
+    v = NoisyTipMeasurement.observe(ins.tip_lateral[np.searchsorted(DEPTHS, d - 1e-9)], preset.measurement,
+                                    np.random.default_rng(seed))
+    ok = np.isfinite(v) & (d <= upto + 1e-9)
     return np.column_stack([d[ok], v[ok]])
 
 
-def steer(preset, tissue, ins0, rng, plan_at, replan_every=None):
+def steer(preset, tissue, ins0, rng, plan_at, replan_every=None, layered=False):
     """|Final offset| (m) at 140 mm and the flips made: one flip planned at ``plan_at``.
 
     With ``replan_every``: closed loop. Every ``replan_every`` m the path
     model is identified again from the observations so far (with the flips
     made) and the next flip planned again; a flip due before the next
-    replanning is made. Flips stay at least 10 mm apart.
+    replanning is made. Flips stay at least 10 mm apart. ``layered``: the
+    path-memory model with a layer boundary searched for (kept when the BIC
+    prefers it, :func:`identify_layered_path`).
     """
     needle, q = preset.needle, preset.tip_load
-    noise_rng = np.random.default_rng(rng.integers(2**32))
+    seed = int(rng.integers(2**32))
+    fit = identify_layered_path if layered else identify_path
     made, now, ins = [], plan_at, ins0
     while True:
         model = PathMemoryModel(needle, flips=tuple(made))
-        obs = tip_observations(preset, ins, np.random.default_rng(noise_rng.integers(2**32)), now)
-        p = plan(identify_path(model, q, obs), current_depth=now, target_depth=TARGET, nearest=True)
+        obs = tip_observations(preset, ins, seed, now)
+        p = plan(fit(model, q, obs), current_depth=now, target_depth=TARGET, nearest=True)
         nxt = now + replan_every if replan_every else TARGET
         made += [f for f in p.flips if f <= nxt + 1e-12]
         if nxt >= TARGET - 1e-9:
@@ -135,6 +167,8 @@ def speed(quick):
     ks = iter(1.08e9 * (1.0 + 1e-4 * np.arange(1, 100_000)))
     forward = median_time(lambda: model.tip_deflection(DEPTHS, 1.47, next(ks)), 15 if quick else 60)
     cached = median_time(lambda: model.tip_deflection(DEPTHS, 1.47, 1.08e9), 15 if quick else 60)
+    layers = PathMemoryModel(preset.needle, boundary=0.040)
+    layered = median_time(lambda: layers.tip_deflection(DEPTHS, 1.47, next(ks), -1.0), 15 if quick else 60)
     obs = np.column_stack([[0.02, 0.03, 0.04], model.tip_deflection(np.array([0.02, 0.03, 0.04]), 1.47, 1.08e9)])
     ident = identify_path(model, 1.47, obs)
     one = median_time(lambda: plan(ident, current_depth=0.03, target_depth=TARGET, target_offset=1e-3), 15 if quick else 40)
@@ -142,7 +176,7 @@ def speed(quick):
         lambda: plan(ident, current_depth=0.03, target_depth=TARGET, target_offset=1e-3, max_flips=3, min_spacing=5e-3),
         5 if quick else 20,
     )
-    return forward, cached, one, three
+    return forward, cached, layered, one, three
 
 
 def main():
@@ -153,47 +187,50 @@ def main():
     args = ap.parse_args()
     n = 3 if args.quick else args.insertions
     print(machine())
-    forward, cached, one, three = speed(args.quick)
-    print(f"path-memory forward 0-140 mm at 1 mm: {forward * 1e3:.2f} ms (new k), {cached * 1e3:.2f} ms (same k)")
+    forward, cached, layered, one, three = speed(args.quick)
+    print(f"path-memory forward 0-140 mm at 1 mm: {forward * 1e3:.2f} ms (new k), {cached * 1e3:.2f} ms (same k), "
+          f"{layered * 1e3:.2f} ms (two layers, new moduli)")
     print(f"plan: one flip {one * 1e3:.2f} ms, up to 3 flips {three * 1e3:.2f} ms")
     for name, err in model_check().items():
         print(f"model vs simulator, flips at 50 and 90 mm, {name}: max |error| {err * 1e3:.3f} mm")
-    rng = np.random.default_rng(args.seed)
-    keys = ("lumped", "memory", "none", "one40", "replan40", "one30", "replan30")
-    rows = {k: [] for k in keys}
+    keys = {
+        "lumped": "fixed probe at 40 mm: max |published - true| tip after 60 mm, lumped model",
+        "memory": "  ... path-memory model",
+        "layers": "  ... path-memory model, layer boundary searched (BIC)",
+        "none": "|tip| at 140 mm, no flip",
+        "one40": "one flip planned at 40 mm",
+        "replan40": "  ... replanned every 10 mm",
+        "one30": "one flip planned at 30 mm",
+        "replan30": "  ... replanned every 10 mm",
+        "layers30": "  ... replanned every 10 mm, layer boundary searched",
+    }
+    rows = {}
     flips_used = []
-    print("max |published - true| tip after 60 mm, fixed probe at 40 mm (lumped | path memory), mm;")
-    print("|final offset| at 140 mm: no flip | one flip planned at 40 mm, replanned | planned at 30 mm, replanned, mm")
-
-    def line(name, per):
-        med = {k: np.median(v) * 1e3 for k, v in per.items()}
-        mx = {k: np.max(v) * 1e3 for k, v in per.items()}
-        print(f"{name:<11} probe median {med['lumped']:.3f} | {med['memory']:.3f} max {mx['lumped']:.3f} | "
-              f"{mx['memory']:.3f}   offset median {med['none']:.2f} | {med['one40']:.3f}, {med['replan40']:.3f} | "
-              f"{med['one30']:.3f}, {med['replan30']:.3f}  max {mx['one40']:.3f}, {mx['replan40']:.3f} | "
-              f"{mx['one30']:.3f}, {mx['replan30']:.3f}  (no flip min {np.min(per['none']) * 1e3:.2f})")
-
-    for name, preset in PRESETS.items():
-        per = {k: [] for k in keys}
-        for _ in range(n):
-            tissue, _ = sample_tissue(preset, rng)
-            ins0 = simulate(preset.needle, tissue)
-            lum, mem = fixed_probe(preset, ins0, np.random.default_rng(rng.integers(2**32)))
-            sub = np.random.default_rng(rng.integers(2**32))
-            vals = [lum, mem, abs(ins0.tip_lateral[-1])]
-            for at in (0.040, 0.030):
-                seed = sub.integers(2**32)  # the same measurements with and without replanning
-                vals.append(steer(preset, tissue, ins0, np.random.default_rng(seed), at)[0])
-                off, made = steer(preset, tissue, ins0, np.random.default_rng(seed), at, replan_every=0.010)
-                vals.append(off)
-                flips_used.append(len(made))
-            for k, v in zip(keys, vals):
-                per[k].append(v)
-        for k in rows:
-            rows[k] += per[k]
-        line(name, per)
-    line("all", rows)
+    for name, preset, tissue, probe_rng, sub in insertions(args.seed, n):
+        per = rows.setdefault(name, {k: [] for k in keys})
+        ins0 = simulate(preset.needle, tissue)
+        lum, mem, lay = fixed_probe(preset, ins0, probe_rng)
+        vals = [lum, mem, lay, abs(ins0.tip_lateral[-1])]
+        for at in (0.040, 0.030):
+            seed = sub.integers(2**32)  # the same measurements with and without replanning
+            vals.append(steer(preset, tissue, ins0, np.random.default_rng(seed), at)[0])
+            off, made = steer(preset, tissue, ins0, np.random.default_rng(seed), at, replan_every=0.010)
+            vals.append(off)
+            flips_used.append(len(made))
+            if at == 0.030:  # from 40 mm the first flip is made at once (the band's end): nothing left to decide
+                vals.append(steer(preset, tissue, ins0, np.random.default_rng(seed), at, replan_every=0.010,
+                                  layered=True)[0])
+        for k, v in zip(keys, vals):
+            per[k].append(v)
+        print(f"  {name} insertion {len(per['none'])}: " + " ".join(f"{v * 1e3:.3f}" for v in vals), flush=True)
+    rows["all"] = {k: [v for r in rows.values() for v in r[k]] for k in keys}
+    print("median / max over the insertions, mm:", "  ".join(f"{name}" for name in rows))
+    for k, label in keys.items():
+        cells = "  ".join(f"{np.median(r[k]) * 1e3:.2f} / {np.max(r[k]) * 1e3:.2f}" for r in rows.values())
+        print(f"{label:<80} {cells}")
+    print(f"no flip, min: {min(rows['all']['none']) * 1e3:.2f} mm")
     print(f"flips made with replanning: {np.bincount(flips_used).tolist()} (insertions with 0, 1, 2, … flips)")
+
 
 if __name__ == "__main__":
     main()

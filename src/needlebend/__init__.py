@@ -26,6 +26,7 @@ _PUBLIC = {
     "PathMemoryModel": ".model.path_memory",
     "NonholonomicModel": ".model.nonholonomic",
     "identify_path": ".model.path_fit",
+    "identify_layered_path": ".model.path_fit",
     "plan": ".model.planning",
     "Plan": ".model.planning",
 }

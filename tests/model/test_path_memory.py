@@ -144,3 +144,61 @@ def test_bad_forward_input():
         m.tip_deflection(0.3, 1.0, 1e9)
     with pytest.raises(ValueError, match="tip_load"):
         NonholonomicModel(NEEDLE).tip_deflection(0.1, math.nan, 1e9)
+
+
+# ---------------------------------------------------------------------- layered foundation
+@pytest.mark.parametrize("k", [3.44e8, 1.08e9, 2.39e9])
+@pytest.mark.parametrize("boundary", [0.003, 0.0101, 0.04, 0.0403])
+def test_two_equal_layers_are_one_layer(k, boundary):
+    q, d = 1.4, np.linspace(0.0, 0.14, 141)
+    one = PathMemoryModel(NEEDLE, flips=(0.05,))
+    two = dataclasses.replace(one, boundary=boundary)
+    assert np.max(np.abs(two.tip_deflection(d, q, k, 0.0) - one.tip_deflection(d, q, k))) < 1e-12
+    _, three = one.layered_path(0.14, q, (k, k, k), (boundary, boundary + 0.0217))
+    assert np.max(np.abs(three - one.path(0.14, q, k)[1])) < 1e-12
+    sh1, sh2 = one.shape(0.06, q, k), two.shape(0.06, q, k, 0.0)
+    assert np.max(np.abs(sh1.lateral - sh2.lateral)) < 1e-12
+
+
+def test_layers_act_where_the_tip_is_and_the_path_is_continuous_in_the_boundary():
+    q, k, b = 1.4, 1e9, 0.05
+    m = PathMemoryModel(NEEDLE, boundary=b)
+    d = np.linspace(0.0, 0.14, 281)
+    stiff, soft = m.tip_deflection(d, q, k, math.log(3.0)), m.tip_deflection(d, q, k, math.log(1 / 3))
+    uniform = PathMemoryModel(NEEDLE).tip_deflection(d, q, k)
+    above = d <= b
+    # causal: above the boundary (and up to the tip reaching it) the lower layer does not matter
+    np.testing.assert_allclose(stiff[above], uniform[above], atol=1e-15)
+    np.testing.assert_allclose(soft[above], uniform[above], atol=1e-15)
+    assert np.all(np.diff(stiff[~above] - uniform[~above]) < 0) and np.all(np.diff(soft[~above] - uniform[~above]) > 0)
+    # deep in the lower layer the path bends at that layer's steady curvature (eq. R4)
+    fine = PathMemoryModel(NEEDLE, step=0.25e-3, boundary=0.03)
+    y = fine.tip_deflection(np.array([0.10, 0.12, 0.14]), q, k, math.log(3.0))
+    assert (y[2] - 2 * y[1] + y[0]) / 0.02**2 == pytest.approx(steady_curvature(q, 3 * k, EI), rel=5e-3)
+    ends = np.array([dataclasses.replace(m, boundary=v).tip_deflection(0.14, q, k, 1.0) for v in np.linspace(0.05, 0.051, 21)])
+    # no jumps: piecewise linear in the boundary depth, slopes within a factor 2 over a grid step
+    assert np.all(np.diff(ends) > 0) and np.max(np.diff(ends)) < 2.0 * np.min(np.diff(ends))
+
+
+@pytest.mark.parametrize("flip", [0.02, 0.047, 0.06, 0.09])
+def test_a_flip_adds_its_response_in_layers(flip):
+    q, k0, k1 = 1.47, 1e9, math.log(0.4)
+    m = PathMemoryModel(NEEDLE, boundary=0.05)
+    x, base = m.path(0.14, q, k0, k1)
+    _, with_flip = dataclasses.replace(m, flips=(flip,)).path(0.14, q, k0, k1)
+    resp = m.unit_step_response(len(x) + 2, q, k0, k1)
+    np.testing.assert_allclose(base + m.flip_effect(x, q, k0, flip, 1.0, response=resp, k1=k1), with_flip, atol=1e-15)
+
+
+def test_bad_layer_input():
+    with pytest.raises(ValueError, match="boundary must be in"):
+        PathMemoryModel(NEEDLE, boundary=0.3)
+    m = PathMemoryModel(NEEDLE, boundary=0.05)
+    with pytest.raises(ValueError, match="k1 must be in"):
+        m.tip_deflection(0.1, 1.0, 1e9, 40.0)
+    with pytest.raises(ValueError, match="one fewer than moduli"):
+        m.layered_path(0.1, 1.0, (1e9, 2e9), ())
+    with pytest.raises(ValueError, match="strictly increasing"):
+        m.layered_path(0.1, 1.0, (1e9, 2e9, 3e9), (0.05, 0.04))
+    with pytest.raises(ValueError, match="moduli must be > 0"):
+        m.layered_path(0.1, 1.0, (1e9, 0.0), (0.05,))

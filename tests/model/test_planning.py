@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from needlebend.experiments.presets import PRESETS
+from needlebend.experiments.presets import PRESETS, nominal_tissue
+from needlebend.experiments.simulator import simulate_insertion
 from needlebend.model.nonholonomic import NonholonomicModel
-from needlebend.model.path_fit import identify_path
+from needlebend.model.path_fit import identify_layered_path, identify_path
 from needlebend.model.path_memory import PathMemoryModel
 from needlebend.model.planning import plan, predicted_path
 
@@ -157,3 +158,84 @@ def test_plan_needs_a_path_model():
     r = identify(lm, Q, [(0.04, lm.tip_deflection(0.04, Q, 10.0, 1.3))], k1=1.3)
     with pytest.raises(ValueError, match="path model"):
         plan(r, current_depth=0.04, target_depth=0.14)
+
+
+# ---------------------------------------------------------------------- layered identification
+LAYERED = PathMemoryModel(NEEDLE, boundary=0.043)
+K1 = math.log(0.3)
+DEPTHS = np.arange(0.01, 0.1001, 0.002)
+
+
+def _layer_obs(depths=DEPTHS):
+    return np.column_stack([depths, LAYERED.tip_deflection(depths, Q, K, K1)])
+
+
+def test_layered_identification_recovers_the_layers():
+    given = identify_path(LAYERED, Q, _layer_obs())
+    assert given.converged and not given.k1_given and given.model.boundary == 0.043
+    assert given.k0 == pytest.approx(K, rel=1e-6) and given.k1 == pytest.approx(K1, abs=1e-6)
+    also = identify_layered_path(PathMemoryModel(NEEDLE), Q, _layer_obs(), boundary=0.043)
+    assert also.k0 == pytest.approx(K, rel=1e-6) and also.k1 == pytest.approx(K1, abs=1e-6)
+    found = identify_layered_path(PathMemoryModel(NEEDLE), Q, _layer_obs())
+    assert found.model.boundary == pytest.approx(0.043, abs=0.3e-3)
+    assert found.k0 == pytest.approx(K, rel=1e-3) and math.exp(found.k1) == pytest.approx(0.3, rel=1e-2)
+    assert found.residual_rms < 1e-8
+    # the delta-method interval of the two-parameter fit (k0, k1) holds the path and is finite
+    lo, hi = found.tip_path_interval([0.14], 5e-5)
+    assert lo[0] < float(found.tip_path(0.14)) < hi[0] and hi[0] - lo[0] < 1e-3
+
+
+def test_a_uniform_tissue_stays_one_layer():
+    obs = _observe(PathMemoryModel(NEEDLE), DEPTHS)
+    r = identify_layered_path(PathMemoryModel(NEEDLE), Q, obs)
+    assert r.model.boundary is None and r.k1_given and r.k0 == pytest.approx(K, rel=1e-6)
+    preset = PRESETS["biological"]  # the simulator's uniform tissue, with the ultrasound noise
+    d = np.round(np.arange(0.01, 0.1401, 0.002), 6)
+    truth = simulate_insertion(preset.needle, nominal_tissue(preset), d).tip_lateral
+    noisy = truth + np.random.default_rng(3).normal(0.0, 0.15e-3, d.size)
+    r = identify_layered_path(PathMemoryModel(preset.needle), preset.tip_load, np.column_stack([d, noisy]))
+    assert r.model.boundary is None
+
+
+def test_the_two_layer_tissue_fits_better_with_two_layers():
+    preset = PRESETS["two-layer"]
+    d = np.round(np.arange(0.01, 0.1401, 0.002), 6)
+    obs = np.column_stack([d, simulate_insertion(preset.needle, nominal_tissue(preset), d).tip_lateral])
+    one = identify_path(PathMemoryModel(preset.needle), preset.tip_load, obs)
+    two = identify_layered_path(PathMemoryModel(preset.needle), preset.tip_load, obs)
+    assert two.model.boundary is not None and two.converged
+    # measured: 0.0104 mm against 0.0391 mm
+    assert two.residual_rms < 0.5 * one.residual_rms
+
+
+def test_a_fixed_probe_cannot_find_a_boundary():
+    m = PathMemoryModel(NEEDLE)
+    d = np.arange(0.04, 0.141, 0.002)
+    obs = np.column_stack([d, LAYERED.shaft_at_plane(d, 0.04, Q, K, K1)])
+    r = identify_layered_path(m, Q, obs, plane_depth=0.04)
+    assert r.model.boundary is None and r.method == "fixed-plane-path-least-squares"
+    given = identify_layered_path(m, Q, obs, plane_depth=0.04, boundary=0.06)
+    assert given.ill_conditioned and not given.converged  # the layer below the plane is never seen
+
+
+def test_planning_with_layers():
+    r = identify_path(LAYERED, Q, _layer_obs(np.arange(0.01, 0.061, 0.002)))
+    assert r.k1 == pytest.approx(K1, abs=1e-6)
+    band = plan(r, current_depth=0.06, target_depth=0.14, nearest=True).band
+    goal = 0.5 * (band[0] + band[1])
+    p = plan(r, current_depth=0.06, target_depth=0.14, target_offset=goal)
+    assert len(p.flips) == 1 and abs(p.miss) < 1e-8
+    assert predicted_path(r, p.flips, 0.14) == pytest.approx(goal, abs=1e-8)
+    direct = dataclasses.replace(LAYERED, flips=p.flips).tip_deflection(0.14, Q, r.k0, r.k1)
+    assert direct == pytest.approx(goal, abs=1e-8)
+    assert band[1] == pytest.approx(LAYERED.tip_deflection(0.14, Q, K, K1), abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [({"search_step": 0.0}, "search_step"), ({"min_observations": 1}, "min_observations"),
+     ({"boundary": 0.5}, "boundary must be in")],
+)
+def test_layered_bad_input(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        identify_layered_path(PathMemoryModel(NEEDLE), Q, _layer_obs(), **kwargs)

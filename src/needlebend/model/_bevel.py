@@ -88,10 +88,10 @@ def tip_forces(model, depth: float, tip_load: float):
     return x, q * (1.0 - model.duty_cycle) * flip_signs(x, model.flips) * (t * t * (3.0 - 2.0 * t))
 
 
-def grid_tip_deflection(model, depth, tip_load: float, k0: float):
+def grid_tip_deflection(model, depth, tip_load: float, k0: float, k1: float = 0.0):
     """Tip deflection (m) at ``depth`` (float or array, m) from ``model.path`` on its grid (linear in between)."""
     d = check_range_array("depth", depth, 0.0, model.needle.length, "m")
-    x, p = model.path(float(np.max(d)) if d.size else 0.0, tip_load, k0)
+    x, p = model.path(float(np.max(d)) if d.size else 0.0, tip_load, k0, k1)
     out = np.interp(d, x, p)
     return float(out) if np.ndim(depth) == 0 else out.reshape(np.shape(depth))
 

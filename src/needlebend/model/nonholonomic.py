@@ -102,15 +102,16 @@ class NonholonomicModel:
             out = np.where(prof == 0.0, 0.0, kappa * prof)
         return float(out) if np.ndim(depth) == 0 else out.reshape(np.shape(depth))
 
-    def path(self, depth: float, tip_load: float, k0: float):
+    def path(self, depth: float, tip_load: float, k0: float, k1: float = 0.0):
         """Tip path on the grid 0, step, … up to ``depth``: (insertion depths, tip deflections), m."""
         x = grid(self, depth)
         return x, self.tip_deflection(x, tip_load, k0)
 
-    def flip_effect(self, x, tip_load: float, k0: float, flip_depth: float, side: float, *, response=None) -> np.ndarray:
+    def flip_effect(self, x, tip_load: float, k0: float, flip_depth: float, side: float, *, response=None,
+                    k1: float = 0.0) -> np.ndarray:
         """Change of the tip deflection (m) at depths ``x`` made by a flip at ``flip_depth`` from bevel ``side`` (±1).
 
-        ``response`` is accepted for the interface of the path-memory model and not needed.
+        ``response`` and ``k1`` are accepted for the interface of the path-memory model and not needed.
         """
         u = np.maximum(np.asarray(x, dtype=float) - flip_depth, 0.0)
         return -side * self.curvature(tip_load, k0) * (1.0 - self.duty_cycle) * u * u
@@ -119,7 +120,7 @@ class NonholonomicModel:
         """A scalar function ``(tip_load, k0) -> tip deflection`` at one depth (with ``.raw``)."""
         return DepthEvaluator(self, float(depth))
 
-    def shaft_at_plane(self, depths, plane_depth: float, tip_load: float, k0: float) -> np.ndarray:
+    def shaft_at_plane(self, depths, plane_depth: float, tip_load: float, k0: float, k1: float = 0.0) -> np.ndarray:
         """Shaft offset (m) at tissue depth ``plane_depth``: the shaft follows the tip's path (NaN before it)."""
         d = np.atleast_1d(np.asarray(depths, dtype=float))
         at = float(self.tip_deflection(float(plane_depth), tip_load, k0))

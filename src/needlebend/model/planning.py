@@ -105,7 +105,8 @@ class _Problem:
     def __init__(self, ident, current, target_depth, min_spacing, tip_offset):
         model = ident.model
         self.model, self.q, self.k = model, ident.tip_load, ident.k0
-        self.x, base = model.path(target_depth, self.q, self.k)
+        self.k1 = 0.0 if ident.k1_given else ident.k1  # a layered path-memory fit: ln(k_below/k0)
+        self.x, base = model.path(target_depth, self.q, self.k, self.k1)
         self.target_depth = target_depth
         made = model.flips
         self.side = -1.0 if len(made) % 2 else 1.0
@@ -114,7 +115,7 @@ class _Problem:
         self.base = base + shift
         self.response = None
         if hasattr(model, "unit_step_response") and self.k > 0:
-            self.response = model.unit_step_response(len(self.x) + 2, self.q, self.k)
+            self.response = model.unit_step_response(len(self.x) + 2, self.q, self.k, self.k1)
         self.ahead = self.x >= current - 1e-12
         self.current = current
 
@@ -122,7 +123,7 @@ class _Problem:
         y = self.base.copy()
         side = self.side
         for f in flips:
-            y += self.model.flip_effect(self.x, self.q, self.k, f, side, response=self.response)
+            y += self.model.flip_effect(self.x, self.q, self.k, f, side, response=self.response, k1=self.k1)
             side = -side
         return y
 
@@ -277,7 +278,8 @@ class _Straightness:
         grads = []
         side = prob.side
         for f in self.a + self.scale * u:
-            eff = lambda d: prob.model.flip_effect(prob.x, prob.q, prob.k, d, side, response=prob.response)  # noqa: E731
+            eff = lambda d: prob.model.flip_effect(prob.x, prob.q, prob.k, d, side, response=prob.response,  # noqa: E731
+                                                   k1=prob.k1)
             y += eff(f)
             grads.append((eff(f + h) - eff(f - h)) * (self.scale / (2.0 * h)))
             side = -side
@@ -318,4 +320,5 @@ def _straightest(prob: _Problem, goal: float, max_flips: int, spacing: float, on
 def predicted_path(identification, flips, depths) -> np.ndarray:
     """Tip deflection (m) at ``depths`` (m) of the identified path model with the bevel flipped at ``flips`` (m)."""
     model = replace(identification.model, flips=tuple(identification.model.flips) + tuple(flips))
-    return model.tip_deflection(depths, identification.tip_load, identification.k0)
+    k1 = 0.0 if identification.k1_given else identification.k1
+    return model.tip_deflection(depths, identification.tip_load, identification.k0, k1)
