@@ -112,7 +112,7 @@ def test_deflection_is_monotone_in_k0_within_the_fast_path_bound(
     model = LumpedModel(needle, n_links=n_links, scheme=scheme)
     depth = depth_fraction * length
     reach = min(depth + model.link_length, length)
-    q = load_fraction * MONOTONE_LOAD * needle.flexural_rigidity / reach**2
+    q = load_fraction * (1.0 - 1e-12) * MONOTONE_LOAD * needle.flexural_rigidity / reach**2  # on the bound, not past it by rounding
     assert is_monotone(model, q, depth, k1)
     ev = model.depth_evaluator(depth, k1)
     log_k = math.log(model.joint_stiffness)

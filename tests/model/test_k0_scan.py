@@ -145,8 +145,10 @@ def test_batched_scan_finds_the_same_roots_and_maximum(model, depth_fraction, lo
             return  # the fast path is not the scan's (and is unchanged)
         reach = reference_max_deflection(model, q, depth, k1)
         assert kr.max_deflection(model, q, depth, k1) == pytest.approx(reach, rel=1e-12, abs=0.0)
-        observed = model.depth_evaluator(depth, k1).raw(q, 10.0**log_k0)  # a deflection some k0 reproduces
-        for defl in (observed, scale * reach):
+        raw = model.depth_evaluator(depth, k1).raw
+        observed = raw(q, 10.0**log_k0)  # a deflection some k0 reproduces
+        beyond = raw(q, math.exp(kr._scan_span(model, depth, k1)[1] + 3.0))  # its k0 past the grid: the tail
+        for defl in (observed, scale * reach, (1.0 - 1e-9) * reach, beyond):  # the third: both roots in one cell
             if not defl / math.copysign(1.0, q) > 0.0:
                 continue
             expected = reference_roots(model, q, depth, defl, k1)
@@ -157,6 +159,12 @@ def test_batched_scan_finds_the_same_roots_and_maximum(model, depth_fraction, lo
         again, _, _ = kr.k0_roots(model, q, depth, observed, k1)  # from the scan kept on the model
         if observed / math.copysign(1.0, q) > 0.0:
             _same_roots(again, reference_roots(model, q, depth, observed, k1))
+        other = -0.5 * q  # kept scans and maxima belong to their own (Q, depth, k1)
+        if not kr.is_monotone(model, other, depth, k1):
+            reach = reference_max_deflection(model, other, depth, k1)
+            assert kr.max_deflection(model, other, depth, k1) == pytest.approx(reach, rel=1e-12, abs=0.0)
+            _same_roots(kr.k0_roots(model, other, depth, 0.5 * reach, k1)[0],
+                        reference_roots(model, other, depth, 0.5 * reach, k1))
 
 
 @CASE
@@ -207,8 +215,12 @@ def test_k1_below_zero_finds_both_roots_of_the_slight_non_monotonicity():
             assert reach == pytest.approx(reference_max_deflection(model, q, depth, k1), rel=1e-12, abs=0.0)
             if not reach > v0:
                 pytest.skip("no rise above v(0) for this needle")
-            defl = 0.5 * (v0 + reach)  # between v(0) and the maximum: crossed on the way up and on the way down
-            roots, _, _ = kr.k0_roots(model, q, depth, defl, k1)
-            expected = reference_roots(model, q, depth, defl, k1)
-            _same_roots(roots, expected)
-            assert len(roots) >= 2
+            # between v(0) and the maximum: crossed on the way up and on the way down; just below the
+            # maximum both crossings lie in one grid cell, found only by looking into the extremum
+            for defl in (0.5 * (v0 + reach), (1.0 - 1e-9) * reach):
+                roots, _, _ = kr.k0_roots(model, q, depth, defl, k1)
+                expected = reference_roots(model, q, depth, defl, k1)
+                _same_roots(roots, expected)
+                assert len(roots) >= 2
+                for root in roots:
+                    assert model.tip_deflection(depth, q, root, k1) == pytest.approx(defl, rel=1e-9)
