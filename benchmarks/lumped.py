@@ -109,6 +109,18 @@ def scan_tasks(model, observed_at):
              lambda q=q, k1=k1, d=defl: roots(q, k1, d, scalar_scan)),
             (f"roots, the scan kept ({label})", lambda q=q, k1=k1, d=defl: kr.k0_roots(model, q, DEPTH, d, k1), None),
         ]
+
+    def family_search(scan):  # as evaluate: one observation, k1 free, on a model with no scan kept yet
+        fresh_model = nb.LumpedModel(model.needle, model.n_links, model.scheme)
+        saved, kr._scan = kr._scan, scan
+        try:
+            return nb.identify(fresh_model, 3.0, [(DEPTH, observed_at(3.0, 2.0))], method="pattern-search")
+        finally:
+            kr._scan = saved
+
+    assert np.array_equal(family_search(batched).family_k0, family_search(scalar_scan).family_k0)
+    tasks.append(("pattern search + family, Q = 3 N (new model)", lambda: family_search(batched),
+                  lambda: family_search(scalar_scan)))
     return tasks
 
 
@@ -178,10 +190,11 @@ def main(argv=None) -> int:
         t = median_time(fast, r_fast // 2, 5)
         tc = cpu_median_time(fast, r_fast // 2, 5)
         ts = median_time(slow, r_fast // 2, 5) if slow else None
-        loop = f"scalar loop {ts * 1e6:9.1f} µs  ×{ts / t:5.1f}" if ts else ""
+        tsc = cpu_median_time(slow, r_fast // 2, 5) if slow else None
+        loop = f"scalar loop {ts * 1e6:8.1f} µs ({tsc * 1e6:8.1f} µs cpu)  ×{tsc / tc:4.1f} in cpu" if ts else ""
         print(f"  {name:46s} {t * 1e6:8.1f} µs ({tc * 1e6:8.1f} µs cpu)  {loop}")
         rows.append({"task": name, "median_wall_s": t, "median_cpu_s": tc, "scalar_loop_median_wall_s": ts,
-                     "speed_up_over_scalar_loop": ts / t if ts else None})
+                     "scalar_loop_median_cpu_s": tsc, "speed_up_over_scalar_loop_cpu": tsc / tc if ts else None})
     path = write_results("lumped", [dict(r, kernel=kernel.kernel_name()) for r in rows])
     print(f"\nfigures written to {path}")
     print("all targets met" if ok else "SOME TARGETS MISSED")
