@@ -549,10 +549,12 @@ def _band_coverage(shape, points: np.ndarray, half_width: float, flat_end: bool 
     out = np.zeros(shape)
     if c0 >= c1 or r0 >= r1:
         return out
+    reach = half_width + 0.5  # pixels farther than this from every point are not covered
     gy, gx = np.mgrid[r0:r1, c0:c1]
-    pix = np.column_stack([gx.ravel(), gy.ravel()]).astype(float)
-    # pixels beyond half_width + 0.5 are not covered: the bounded query skips them (dist inf, idx len(points))
-    dist, idx = cKDTree(points).query(pix, distance_upper_bound=half_width + 0.5)
+    near = _within_rows(points, reach, c0, c1, r0, r1)
+    pix = np.column_stack([gx[near], gy[near]]).astype(float)
+    # the bounded query skips the pixels beyond reach that remain (dist inf, idx len(points))
+    dist, idx = cKDTree(points).query(pix, distance_upper_bound=reach)
     cover = np.clip(half_width + 0.5 - dist, 0.0, 1.0)
     if flat_end:
         tangent = points[-1] - points[-2]
@@ -565,8 +567,46 @@ def _band_coverage(shape, points: np.ndarray, half_width: float, flat_end: bool 
         before = (pix - points[0]) @ tangent0
         start = idx == 0
         cover[start] *= np.clip(0.5 + before[start], 0.0, 1.0)
-    out[r0:r1, c0:c1] = cover.reshape(gy.shape)
+    box = np.zeros(gy.shape)
+    box[near] = cover
+    out[r0:r1, c0:c1] = box
     return out
+
+
+def _within_rows(points: np.ndarray, reach: float, c0: int, c1: int, r0: int, r1: int) -> np.ndarray:
+    """Mask of the box rows r0:r1, columns c0:c1 holding every pixel within ``reach`` of a point (and a few more).
+
+    A point within ``reach`` of pixel (c, r) has |x - c| <= reach and |y - r| <= reach: the rows of column c
+    outside [min y - reach, max y + reach] over the points with x within reach of c are farther.
+    """
+    w = c1 - c0
+    k = np.clip(np.floor(points[:, 0]).astype(int) - c0, 0, w - 1)  # a point's column (clipped: a superset)
+    lo, hi = np.full(w, np.inf), np.full(w, -np.inf)
+    np.minimum.at(lo, k, points[:, 1])
+    np.maximum.at(hi, k, points[:, 1])
+    size = 2 * int(math.ceil(reach)) + 3  # floor(x) within ceil(reach) + 1 of c covers |x - c| <= reach
+    lo = ndi.minimum_filter1d(lo, size, mode="constant", cval=np.inf)
+    hi = ndi.maximum_filter1d(hi, size, mode="constant", cval=-np.inf)
+    r = np.arange(r0, r1)[:, None]
+    return (r >= lo[None, :] - reach) & (r <= hi[None, :] + reach)
+
+
+@functools.lru_cache(maxsize=8)
+def _fixed_lines(shape, lines) -> np.ndarray:
+    """:func:`_lines_coverage`, kept for the next frame of the same scene (read-only)."""
+    out = _lines_coverage(shape, lines)
+    out.setflags(write=False)
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _light(shape, uneven: float) -> np.ndarray:
+    """The camera's illumination: a linear gradient times a vignette of relative amplitude ``uneven`` (read-only)."""
+    rows, cols = shape
+    yy, xx = np.mgrid[0:rows, 0:cols]
+    light = (1.0 - uneven * xx / cols) * (1.0 - uneven * ((xx / cols - 0.5) ** 2 + (yy / rows - 0.5) ** 2))
+    light.setflags(write=False)
+    return light
 
 
 def _lines_coverage(shape, lines) -> np.ndarray:
@@ -593,12 +633,9 @@ def longitudinal_image(
     centre = needle_centreline(scene)
     r_px = scene.needle_radius_m / h
     needle = _band_coverage(shape, centre, r_px)
-    distract = _lines_coverage(shape, scene.lines)
+    distract = _fixed_lines(shape, scene.lines)
     if scene.polarity == "dark":
-        yy, xx = np.mgrid[0:rows, 0:cols]
-        u = scene.uneven_light
-        light = (1.0 - u * xx / cols) * (1.0 - u * ((xx / cols - 0.5) ** 2 + (yy / rows - 0.5) ** 2))
-        img = 0.8 * light
+        img = 0.8 * _light(shape, scene.uneven_light)
         img = img * (1.0 - 0.75 * np.maximum(needle, distract))
         if scene.blur_px > 0:
             img = ndi.gaussian_filter(img, scene.blur_px)
