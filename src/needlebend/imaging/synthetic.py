@@ -223,29 +223,39 @@ def _splat(shape: tuple[int, int], xs: np.ndarray, ys: np.ndarray, weights: np.n
     return out
 
 
-def _normalised_reflector(shape, xs, ys, weights, sigma_px, peak) -> np.ndarray:
-    """``G * R`` for point reflectors, scaled so that the filtered peak is ``peak``.
+def _reflector_patch(shape, xs, ys, weights, sigma_px):
+    """The points' bounding patch (r0, r1, c0, c1) and ``G * R`` in it, or None when no patch is inside the image.
 
-    Filtering is done in the points' bounding patch only (the PSF is local).
+    Filtering is done in the patch only (the PSF is local).
     """
-    out = np.zeros(shape)
     if xs.size == 0:
-        return out
+        return None
     pad = int(math.ceil(4 * max(sigma_px))) + 2
     r0 = max(int(np.floor(ys.min())) - pad, 0)
     r1 = min(int(np.ceil(ys.max())) + pad + 1, shape[0])
     c0 = max(int(np.floor(xs.min())) - pad, 0)
     c1 = min(int(np.ceil(xs.max())) + pad + 1, shape[1])
     if r0 >= r1 or c0 >= c1:
-        return out
+        return None
     patch = _splat((r1 - r0, c1 - c0), xs - c0, ys - r0, weights)
     if np.iscomplexobj(patch):
         patch = ndi.gaussian_filter(patch.real, sigma_px, mode="constant") + 1j * ndi.gaussian_filter(
             patch.imag, sigma_px, mode="constant"
         )
-        out = out.astype(complex)
     else:
         patch = ndi.gaussian_filter(patch, sigma_px, mode="constant")
+    return (r0, r1, c0, c1), patch
+
+
+def _normalised_reflector(shape, xs, ys, weights, sigma_px, peak) -> np.ndarray:
+    """``G * R`` for point reflectors, scaled so that the filtered peak is ``peak``."""
+    out = np.zeros(shape)
+    found = _reflector_patch(shape, xs, ys, weights, sigma_px)
+    if found is None:
+        return out
+    (r0, r1, c0, c1), patch = found
+    if np.iscomplexobj(patch):
+        out = out.astype(complex)
     top = np.abs(patch).max()
     if top > 0:
         out[r0:r1, c0:c1] = patch * (peak / top)
@@ -304,10 +314,12 @@ def _clutter_field(scene: TransverseScene) -> tuple[np.ndarray, np.ndarray]:
 
 def _speckle_unit(shape, rng) -> np.ndarray:
     """Complex white scatterers (unit variance), complex64."""
+    parts = rng.standard_normal((2, *shape), dtype=np.float32)  # the real parts, then the imaginary parts
+    parts *= np.float32(1.0 / math.sqrt(2.0))
     w = np.empty(shape, dtype=np.complex64)
-    w.real = rng.standard_normal(shape, dtype=np.float32)
-    w.imag = rng.standard_normal(shape, dtype=np.float32)
-    return w * np.float32(1.0 / math.sqrt(2.0))
+    w.real = parts[0]
+    w.imag = parts[1]
+    return w
 
 
 def _speckle_rms(sigma_px) -> float:
@@ -374,15 +386,23 @@ def transverse_frame(
         rho = scene.speckle_correlation
         w = rho * scatterers + math.sqrt(1.0 - rho * rho) * fresh
     clutter, sqrt_echo, _, rms = _scene_constants(scene)
-    tissue = sqrt_echo * w
-    speckle = ndi.gaussian_filter(tissue.real, sig) + 1j * ndi.gaussian_filter(tissue.imag, sig)
-    speckle /= rms
-    total = speckle + clutter
+    # (in place and without the all-ones echogenicity or all-zero clutter: the same numbers, fewer passes)
+    tissue = w if not scene.calcifications else sqrt_echo * w
+    total = np.empty(shape, dtype=np.complex128)
+    total.real = ndi.gaussian_filter(tissue.real, sig, output=np.float64)
+    total.imag = ndi.gaussian_filter(tissue.imag, sig, output=np.float64)
+    total /= rms
+    if scene.boundaries or scene.calcifications:
+        total += clutter
     if visible > 0:
         xs, ys, ws, vis = _needle_echo_points(scene, centre_m, visible)
-        total = total + _normalised_reflector(shape, xs, ys, ws, sig, vis * _db(scene.needle_contrast_db))
-    noise = _db(scene.noise_floor_db) * _speckle_unit(shape, rng)
-    return _compress(scene, np.abs(total + noise)), w
+        found = _reflector_patch(shape, xs, ys, ws, sig)
+        top = 0.0 if found is None else np.abs(found[1]).max()
+        if top > 0:
+            (r0, r1, c0, c1), patch = found
+            total[r0:r1, c0:c1] += patch * (vis * _db(scene.needle_contrast_db) / top)
+    total += _db(scene.noise_floor_db) * _speckle_unit(shape, rng)
+    return _compress(scene, np.abs(total)), w
 
 
 def transverse_sequence(
