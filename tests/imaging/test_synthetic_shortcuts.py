@@ -1,10 +1,13 @@
 """The generators' shortcuts give what the plain computation gives (needlebend.imaging.synthetic).
 
 The band coverage queries only pixels within reach of the polyline; a transverse scene's shared fields are
-computed once. Oracles: a brute-force coverage over every pixel, and the fields computed afresh.
+computed once and a frame is assembled in place. Oracles: a brute-force coverage over every pixel, the fields
+computed afresh, and the transverse model term by term on whole images (the same frames, bit for bit).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
@@ -64,3 +67,47 @@ def test_scene_constants_are_the_fields_computed_afresh(clutter):
     a, _ = transverse_frame(scene, (4e-3, 1e-3), 5)
     b, _ = transverse_frame(scene, (4e-3, 1e-3), 5)
     np.testing.assert_array_equal(a, b)
+
+
+def _frame_plain(scene, centre_m, rng, visible, scatterers):
+    """The transverse model of the module docstring, term by term, each on the whole image (no shortcut)."""
+    from scipy import ndimage as ndi
+
+    from needlebend.imaging.synthetic import _db, _needle_echo_points, _normalised_reflector
+
+    shape, sig = scene.shape_px, scene.psf_sigma_px
+
+    def unit():
+        re = rng.standard_normal(shape, dtype=np.float32)
+        im = rng.standard_normal(shape, dtype=np.float32)
+        return (re + 1j * im).astype(np.complex64) * np.float32(1.0 / np.sqrt(2.0))
+
+    fresh = unit()
+    rho = scene.speckle_correlation
+    w = fresh if scatterers is None else rho * scatterers + math.sqrt(1.0 - rho * rho) * fresh
+    clutter, echo = _clutter_field(scene)
+    tissue = np.sqrt(echo) * w
+    total = (ndi.gaussian_filter(tissue.real, sig) + 1j * ndi.gaussian_filter(tissue.imag, sig)) / _speckle_rms(sig) + clutter
+    if visible > 0:
+        xs, ys, ws, vis = _needle_echo_points(scene, centre_m, visible)
+        total = total + _normalised_reflector(shape, xs, ys, ws, sig, vis * _db(scene.needle_contrast_db))
+    env = np.abs(total + _db(scene.noise_floor_db) * unit())
+    depth_cm = np.arange(shape[0])[:, None] * scene.pixel_spacing_m * 100.0
+    db = 20.0 * np.log10(np.maximum(env * 10.0 ** (-scene.attenuation_db_per_cm * depth_cm / 20.0), 1e-12))
+    return np.round(np.clip(db / scene.dynamic_range_db + scene.tissue_grey, 0.0, 1.0) * 255.0).astype(np.uint8), w
+
+
+@pytest.mark.parametrize("kind", ["plain", "boundary", "calcification"])
+def test_transverse_frames_are_the_plain_model_bit_for_bit(kind):
+    clutter = {"plain": {}, "boundary": {"boundaries": (Boundary(6e-3, 0.05, 12.0),)},
+               "calcification": {"calcifications": (Calcification(3e-3, 2e-3),)}}[kind]
+    scene = TransverseScene(shape_px=(96, 128), **clutter)
+    ra, rb = np.random.default_rng(8), np.random.default_rng(8)
+    wa = wb = None
+    for k, visible in enumerate([1.0, 0.0, 0.3, 1.0]):
+        centre = (3e-3 + 4e-4 * k, 3e-3 - 1e-4 * k)
+        a, wa = transverse_frame(scene, centre, ra, visible, wa)
+        b, wb = _frame_plain(scene, centre, rb, visible, wb)
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(wa, wb)
+    assert a.std() > 5  # speckle, not a flat image
