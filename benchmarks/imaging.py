@@ -34,7 +34,7 @@ speed, each with a naive baseline in the same run:
   (target <= 20 ms per 640 x 480 frame), with the paper pipeline timed in
   the same run as the baseline.
 
-Run: ``.venv/bin/python benchmarks/imaging.py [--quick] [--section realistic]``.
+Run: ``.venv/bin/python benchmarks/imaging.py [--quick] [--section realistic|segment-speed]``.
 Medians over repeats; the figures depend on the machine (printed first).
 """
 
@@ -62,7 +62,7 @@ from needlebend.imaging.synthetic import (
 from needlebend.imaging.synthetic_bmode import Interface, bmode_frame, random_bmode_scene
 from needlebend.imaging.transverse import Tracker, track, track_centroid
 
-from _bench import machine, median_time  # noqa: E402 (benchmarks/ is on sys.path)
+from _bench import cpu_median_time, machine, median_time  # noqa: E402 (benchmarks/ is on sys.path)
 
 H_US, R = 0.1e-3, 0.635e-3
 LOST_MM = 1.0
@@ -278,14 +278,40 @@ def realistic_accuracy(n: int, seed0: int = 1000):
     return rows
 
 
-def realistic_speed(repeat: int):
-    """Median ms per 640 x 480 realistic frame, polarity auto: (ridge, paper baseline)."""
+def realistic_speed(repeat: int) -> dict:
+    """Median ms per 640 x 480 realistic frame, polarity auto, wall and CPU: {name: (wall, cpu)}.
+
+    ``ridge`` is segment as one call runs it (the numpy expressions),
+    ``ridge compiled`` as a stream of frames runs it once the compiled
+    kernels pay (:mod:`needlebend.imaging.segment_kernel`; the same
+    results), ``paper`` the papers' pipeline, the baseline of the same run.
+    CPU time (this process) beside wall time: on a shared machine the wall
+    time counts the other processes too.
+    """
+    from needlebend.imaging.segment_kernel import forced
+
     scene = random_bmode_scene(7, interfaces=WALL)
     img, _ = bmode_frame(scene, 7)
     h = scene.pixel_spacing_m
-    ridge = median_time(lambda: segment(img, h, polarity="auto"), repeat) * 1e3
-    paper = median_time(lambda: segment(img, h, polarity="auto", method="paper"), repeat) * 1e3
-    return ridge, paper
+    runs = {
+        "ridge": (False, lambda: segment(img, h, polarity="auto")),
+        "ridge compiled": (True, lambda: segment(img, h, polarity="auto")),
+        "paper": (False, lambda: segment(img, h, polarity="auto", method="paper")),
+    }
+    out = {}
+    for name, (kernels, fn) in runs.items():
+        with forced(kernels):
+            fn()  # warm: the compiled kernels' first call loads them
+            out[name] = (median_time(fn, repeat) * 1e3, cpu_median_time(fn, repeat) * 1e3)
+    return out
+
+
+def print_segment_speed(repeat: int) -> None:
+    t = realistic_speed(repeat)
+    print(f"Realistic speed, 640x480, polarity auto (median of {repeat}; target <= 20 ms), ms per frame wall / CPU:")
+    print(f"  segment (ridge), one call (numpy):              {t['ridge'][0]:6.1f} / {t['ridge'][1]:6.1f}")
+    print(f"  segment (ridge), a stream (compiled kernels):   {t['ridge compiled'][0]:6.1f} / {t['ridge compiled'][1]:6.1f}")
+    print(f"  papers' pipeline (method='paper'), baseline:    {t['paper'][0]:6.1f} / {t['paper'][1]:6.1f}")
 
 
 def print_realistic(quick: bool) -> None:
@@ -296,21 +322,22 @@ def print_realistic(quick: bool) -> None:
     print(f"{'scene':>28} | {'ridge curve':>11} {'tip':>5} | {'+entry curve':>12} {'tip':>5} | {'paper curve':>11} {'tip':>5} | {'no needle: ridge':>16} {'paper':>6}")
     for r in realistic_accuracy(n):
         print(f"{r[0]:>28} | {r[1]:>11.0%} {r[2]:>5.0%} | {r[3]:>12.0%} {r[4]:>5.0%} | {r[5]:>11.0%} {r[6]:>5.0%} | {r[7]:>16.0%} {r[8]:>6.0%}")
-    rep = 5 if quick else 15
-    ridge, paper = realistic_speed(rep)
-    print(f"Realistic speed, 640x480, polarity auto: segment (ridge) {ridge:.1f} ms/frame; papers' pipeline {paper:.1f} ms/frame "
-          f"(median of {rep}; target <= 20 ms)")
+    print_segment_speed(5 if quick else 15)
 
 
 # ---------------------------------------------------------------- main
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer frames and seeds (a smoke run)")
-    ap.add_argument("--section", choices=("all", "transverse", "longitudinal", "realistic"), default="all")
+    ap.add_argument("--section", choices=("all", "transverse", "longitudinal", "realistic", "segment-speed"), default="all",
+                    help="segment-speed: only the realistic frame's segment timing")
     args = ap.parse_args()
     quick = args.quick
     print(machine())
     print()
+    if args.section == "segment-speed":
+        print_segment_speed(5 if quick else 15)
+        return
     if args.section in ("all", "realistic"):
         print_realistic(quick)
         print()

@@ -5,7 +5,8 @@ and without a needle, camera frames, float and cropped copies), runs
 :func:`needlebend.imaging.longitudinal.segment` on each with several option
 sets in this checkout and, in a subprocess, in the reference checkout's
 ``src``, and compares: the same "no needle" reason, the same polarity and
-inlier count, and tip, entry, curve and coefficients within ``--tol`` px.
+inlier count, and tip, entry, curve and coefficients within ``--tol`` px;
+this checkout both with its numpy expressions and with its compiled kernels.
 
 Run (a reference checkout of main, e.g. ``git worktree add /tmp/ref main``)::
 
@@ -17,6 +18,7 @@ Exit code 0 when every case agrees, 1 otherwise (the differing cases are printed
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import pickle
 import subprocess
@@ -158,8 +160,18 @@ def main() -> int:
         subprocess.run([sys.executable, os.path.abspath(__file__), "--run", cases_file, ref_file], env=env, check=True)
         with open(ref_file, "rb") as fh:
             ref = pickle.load(fh)
-    new = run_cases(cases)
-    bad = compare(ref, new, args.tol)
+    try:  # this checkout's numpy path and its compiled kernels, each against the reference
+        from needlebend.imaging.segment_kernel import forced
+    except ImportError:  # a checkout without them
+        paths = {"this checkout": contextlib.nullcontext}
+    else:
+        paths = {"numpy path": lambda: forced(False), "compiled kernels": lambda: forced(True)}
+    bad = []
+    for label, context in paths.items():
+        with context():
+            new = run_cases(cases)
+        print(f"{label}: ", end="")
+        bad += [f"{label}: {line}" for line in compare(ref, new, args.tol)]
     for line in bad:
         print(line)
     print("same results" if not bad else f"{len(bad)} differences")

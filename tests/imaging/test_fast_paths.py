@@ -18,6 +18,7 @@ from scipy import ndimage as ndi
 from skimage.feature import hessian_matrix
 
 from needlebend.imaging import region, ridge
+from needlebend.imaging.segment_kernel import forced as kernels
 
 SHAPES = st.tuples(st.integers(1, 30), st.integers(1, 30))
 
@@ -252,3 +253,56 @@ def test_ransac_inlier_table_equals_the_plain_expression(seed, n, trials, resid,
     if m1 is not None:
         np.testing.assert_array_equal(m1.coef, m2.coef)
     np.testing.assert_array_equal(i1, i2)
+
+
+# ------------------------------------------------------------------ compiled kernels vs the numpy expressions
+@settings(max_examples=25, deadline=None)
+@given(st.tuples(st.integers(2, 40), st.integers(2, 40)), st.integers(0, 10**6), st.floats(0.4, 4.0),
+       st.sampled_from([("bright",), ("dark",), ("dark", "bright")]))
+def test_compiled_ridge_strength_equals_numpy(shape, seed, radius, polarities):
+    rng = np.random.default_rng(seed)
+    img = ndi.gaussian_filter(rng.random(shape), rng.uniform(0.5, 2.0)).astype(np.float32)
+    img[: shape[0] // 3] = img[0, 0]  # flat: R = 0, normal (1, 0)
+    sigmas = ridge.needle_sigmas(radius)
+    with kernels(False):
+        ref = ridge.ridge_strength(img, sigmas, polarities)
+    with kernels(True):
+        got = ridge.ridge_strength(img, sigmas, polarities)
+    for pol in polarities:
+        for a, b in zip(got[pol], ref[pol]):
+            assert a.dtype == b.dtype == np.float32
+            np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10**6), st.integers(1, 80), st.integers(1, 300), st.floats(0.3, 5.0))
+def test_compiled_inlier_table_equals_numpy(seed, trials, n, resid):
+    from needlebend.imaging.segment_kernel import inlier_table
+
+    rng = np.random.default_rng(seed)
+    c0 = rng.normal(200, 80, (trials, 1)).astype(np.float32)
+    c1 = rng.normal(0, 0.5, (trials, 1)).astype(np.float32)
+    c2 = rng.normal(0, 2e-3, (trials, 1)).astype(np.float32)
+    uu = (rng.uniform(0, 520, (1, n)) - 260).astype(np.float32)
+    vv = (c0[0, 0] + c1[0, 0] * uu + c2[0, 0] * uu * uu + rng.normal(0, resid, (1, n))).astype(np.float32)  # near-ties
+    with kernels(False):
+        ref = inlier_table(c0, c1, c2, uu, vv, resid)
+    with kernels(True):
+        np.testing.assert_array_equal(inlier_table(c0, c1, c2, uu, vv, resid), ref)
+
+
+def test_segment_same_with_and_without_compiled_kernels():
+    pytest.importorskip("numba")
+    from needlebend.imaging.longitudinal import segment
+    from needlebend.imaging.synthetic_bmode import Interface, bmode_frame, random_bmode_scene
+
+    for seed, kw in ((7, dict(interfaces=(Interface(0.03, contrast_db=26.0),))), (8, dict(probe="convex", contrast_db=10.0))):
+        scene = random_bmode_scene(seed, **kw)
+        img, _ = bmode_frame(scene, seed)
+        out = []
+        for flag in (False, True):
+            with kernels(flag):
+                r = segment(img, scene.pixel_spacing_m)
+            out.append((r.tip_px, r.entry_px, r.coefficients, r.curve_px, r.snr, r.confidence, r.inliers, r.polarity))
+        for a, b in zip(*out):
+            np.testing.assert_array_equal(a, b)

@@ -25,6 +25,8 @@ from typing import Callable
 import numpy as np
 from skimage.measure import ransac
 
+from .segment_kernel import inlier_table
+
 __all__ = ["QuadraticModel", "Curve", "fit_needle", "arc_length_tip", "arc_table", "border_margin",
            "RANSAC_POINTS", "STOP_PROBABILITY"]
 
@@ -247,19 +249,8 @@ def ransac_batch(u, v, w, trials: int, residual_px: float, rng, entry_uv=None):
     c1t, c2t = ct[ok, None].astype(np.float32), c2[ok, None].astype(np.float32)
     uu = (np.asarray(u, dtype=float) - mu).astype(np.float32)[None, :]
     vv = np.asarray(v, dtype=np.float32)[None, :]
-    # |v - p(u)| / sqrt(1 + p'(u)^2) < r  <=>  (v - p(u))^2 < r^2 (1 + p'(u)^2), in place (the same float32 steps)
-    dv = np.multiply(c2t, uu)
-    dv += c1t
-    dv *= uu
-    dv += c0t
-    np.subtract(vv, dv, out=dv)
-    dv *= dv
-    bound = np.multiply(np.float32(2.0) * c2t, uu)
-    bound += c1t
-    bound *= bound
-    bound += np.float32(1.0)
-    bound *= np.float32(residual_px * residual_px)
-    inl = dv < bound
+    # |v - p(u)| / sqrt(1 + p'(u)^2) < r  <=>  (v - p(u))^2 < r^2 (1 + p'(u)^2)
+    inl = inlier_table(c0t, c1t, c2t, uu, vv, residual_px)
     score = inl @ np.asarray(w, dtype=np.float32)
     best = int(np.argmax(score))
     cb = np.flatnonzero(ok)[best]

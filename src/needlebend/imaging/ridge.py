@@ -44,7 +44,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage as ndi
 
+from . import segment_kernel as _sk
+
 __all__ = ["RidgePoints", "work_scale", "needle_sigmas", "reduce", "ridge_strength", "ridge_points"]
+
+
+#: numpy's work per pixel and scale of :func:`ridge_strength` after the smoothing, s (sizes the kernels' tally).
+_S_PER_PIXEL_SCALE = 2e-8
 
 
 def work_scale(radius_px: float) -> int:
@@ -117,6 +123,8 @@ def ridge_strength(image: np.ndarray, sigmas, polarities=("bright",)) -> dict:
     first scale where R is largest ((1, 0) where R is 0).
     """
     img = np.asarray(image, dtype=np.float32)
+    if min(img.shape) >= 2 and _sk.compiled(img.size * len(sigmas), _S_PER_PIXEL_SCALE):
+        return _ridge_strength_compiled(img, sigmas, polarities)
     best = {pol: [np.zeros(img.shape, dtype=np.float32) for _ in range(5)] for pol in polarities}  # R, hrr, hrc, hcc, lam
     for s in sigmas:
         hrr, hrc, hcc = hessian(img, s)
@@ -149,6 +157,15 @@ def ridge_strength(image: np.ndarray, sigmas, polarities=("bright",)) -> dict:
         nr[flat], nc[flat] = 1.0, 0.0
         result[pol] = (r, nr.astype(np.float32, copy=False), nc.astype(np.float32, copy=False))
     return result
+
+
+def _ridge_strength_compiled(img, sigmas, polarities) -> dict:
+    """:func:`ridge_strength` with the per-pixel work in :mod:`.segment_kernel` (the same values)."""
+    best = {pol: np.zeros((5,) + img.shape, dtype=np.float32) for pol in polarities}
+    for s in sigmas:
+        smooth = ndi.gaussian_filter(img, s, mode="constant", cval=0.0, truncate=4.0)
+        _sk.scale_update(smooth, np.float32(s * s), best)
+    return {pol: (best[pol][0], *_sk.normals(best[pol])) for pol in polarities}
 
 
 def _direction(nr: np.ndarray, nc: np.ndarray) -> np.ndarray:

@@ -1,0 +1,217 @@
+r"""Compiled kernels of the ridge segmentation: the ridge measure's per-pixel work and RANSAC's inlier table.
+
+Each kernel does, pixel by pixel (or trial by point), the same float32
+operations in the same order as the numpy expressions it stands for, so its
+results equal theirs bit for bit (tests/imaging/test_fast_paths.py checks
+it); it only fuses them into one pass. The numpy expressions stay the
+reference and run until numba pays for itself: :func:`compiled` asks
+:func:`needlebend.model.kernel.active` with the work about to be done (a
+one-shot ``needlebend segment`` never loads numba; a stream of frames does
+after its first second of work; ``NEEDLEBEND_KERNEL=numba`` forces it,
+``=python`` forbids it).
+
+The kernels:
+
+:func:`scale_update`
+    one scale of :func:`.ridge.ridge_strength`: the Hessian of the smoothed
+    image by central differences (:func:`numpy.gradient`'s), its eigenvalues
+    :math:`\tfrac12(h_{rr} + h_{cc}) \mp \sqrt{\tfrac14(h_{rr} - h_{cc})^2 + h_{rc}^2}`,
+    :math:`R = \sigma^2 \max(\mp\lambda, 0)` for each polarity, and where
+    :math:`R` beats the best scale so far, that scale's Hessian and
+    eigenvalue kept.
+:func:`normals`
+    the unit eigenvector across the line from the kept Hessian.
+:func:`inlier_table`
+    RANSAC's trials x points table of :math:`(v - p(u))^2 < r^2 (1 + p'(u)^2)`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import numpy as np
+
+from ..model import kernel as _kernel
+from ..model.kernel import jit
+
+__all__ = ["compiled", "forced", "scale_update", "normals", "inlier_table"]
+
+#: numpy's float32 work per element of the inlier table, s (sizes the tally).
+_S_PER_ELEMENT = 3e-9
+
+
+_forced: list = [None]  # None: the tally decides; True / False: within forced()
+
+
+def compiled(elements: float, seconds_each: float) -> bool:
+    """Whether the compiled kernels run for ``elements`` items of ``seconds_each`` of numpy work each.
+
+    The work is told to :func:`needlebend.model.kernel.active` in its units
+    (:data:`~needlebend.model.kernel.WORK_THRESHOLD` of them is ~1 s), unless
+    :func:`forced` decides.
+    """
+    if _forced[0] is not None:
+        return _forced[0]
+    return _kernel.active(elements * seconds_each * _kernel.WORK_THRESHOLD)
+
+
+@contextlib.contextmanager
+def forced(flag: bool):
+    """Within the block the compiled kernels run (``True``) or the numpy expressions (``False``).
+
+    For tests and benchmarks that compare the two; both give the same values.
+    Without numba (or with ``NEEDLEBEND_KERNEL=python``) ``True`` runs the
+    kernels' plain-Python loops. The lumped model's kernel choice is left alone.
+    """
+    saved = _forced[0]
+    _forced[0] = bool(flag)
+    try:
+        yield
+    finally:
+        _forced[0] = saved
+
+
+# ------------------------------------------------------------------ ridge measure
+@jit
+def _diff(f, i, j, axis):
+    """numpy.gradient of ``f`` at (i, j) along ``axis``: central difference / 2 inside, one-sided at the ends."""
+    n = f.shape[axis]
+    if axis == 0:
+        if i == 0:
+            return f[1, j] - f[0, j]
+        if i == n - 1:
+            return f[n - 1, j] - f[n - 2, j]
+        return (f[i + 1, j] - f[i - 1, j]) / np.float32(2.0)
+    if j == 0:
+        return f[i, 1] - f[i, 0]
+    if j == n - 1:
+        return f[i, n - 1] - f[i, n - 2]
+    return (f[i, j + 1] - f[i, j - 1]) / np.float32(2.0)
+
+
+@jit
+def _scale_update(smooth, s2, bright, best_b, dark, best_d, g_r, g_c):
+    """The compiled :func:`scale_update` (``best_*``: (5, rows, cols) float32 of R, hrr, hrc, hcc, lambda)."""
+    rows, cols = smooth.shape
+    for i in range(rows):
+        for j in range(cols):
+            g_r[i, j] = _diff(smooth, i, j, 0)
+            g_c[i, j] = _diff(smooth, i, j, 1)
+    half = np.float32(0.5)
+    quarter = np.float32(0.25)
+    zero = np.float32(0.0)
+    for i in range(rows):
+        for j in range(cols):
+            hrr = _diff(g_r, i, j, 0)
+            hrc = _diff(g_r, i, j, 1)
+            hcc = _diff(g_c, i, j, 1)
+            half_tr = half * (hrr + hcc)
+            diff = hrr - hcc
+            root = np.sqrt(quarter * (diff * diff) + hrc * hrc)
+            if bright:
+                m = root - half_tr
+                r = s2 * (m if (m >= zero or m != m) else zero)  # np.maximum(m, 0.0)
+                if r > best_b[0, i, j]:
+                    best_b[0, i, j] = r
+                    best_b[1, i, j] = hrr
+                    best_b[2, i, j] = hrc
+                    best_b[3, i, j] = hcc
+                    best_b[4, i, j] = half_tr - root
+            if dark:
+                lam = half_tr + root
+                r = s2 * (lam if (lam >= zero or lam != lam) else zero)
+                if r > best_d[0, i, j]:
+                    best_d[0, i, j] = r
+                    best_d[1, i, j] = hrr
+                    best_d[2, i, j] = hrc
+                    best_d[3, i, j] = hcc
+                    best_d[4, i, j] = lam
+
+
+def scale_update(smooth: np.ndarray, s2: np.float32, best: dict) -> None:
+    """One scale of the ridge measure (module docstring) on the smoothed float32 image, into ``best``.
+
+    ``best`` maps each polarity ("bright", "dark") to a (5, rows, cols)
+    float32 array of R, hrr, hrc, hcc and the eigenvalue used, at the best
+    scale so far (zeros at the start). Needs at least 2 x 2 pixels.
+    """
+    rows, cols = smooth.shape
+    empty = np.zeros((5, 1, 1), dtype=np.float32)
+    g_r = np.empty_like(smooth)
+    g_c = np.empty_like(smooth)
+    _scale_update(smooth, np.float32(s2), "bright" in best, best.get("bright", empty), "dark" in best,
+                  best.get("dark", empty), g_r, g_c)
+
+
+@jit
+def _normals(kept, nr, nc):
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    rows, cols = nr.shape
+    for i in range(rows):
+        for j in range(cols):
+            hrr, hrc, hcc, lam = kept[1, i, j], kept[2, i, j], kept[3, i, j], kept[4, i, j]
+            a_r, a_c = hrc, lam - hrr
+            b_r, b_c = lam - hcc, hrc
+            if (b_r * b_r + b_c * b_c) > (a_r * a_r + a_c * a_c):
+                x, y = b_r, b_c
+            else:
+                x, y = a_r, a_c
+            norm = np.sqrt(x * x + y * y)
+            if norm <= zero:
+                nr[i, j] = one
+                nc[i, j] = zero
+            else:
+                nr[i, j] = x / norm
+                nc[i, j] = y / norm
+
+
+def normals(kept: np.ndarray):
+    """(n_row, n_col) float32: the unit eigenvector of the kept eigenvalue ((1, 0) where the Hessian is 0)."""
+    nr = np.empty(kept.shape[1:], dtype=np.float32)
+    nc = np.empty(kept.shape[1:], dtype=np.float32)
+    _normals(kept, nr, nc)
+    return nr, nc
+
+
+# ------------------------------------------------------------------ RANSAC
+@jit
+def _inlier_table(c0, c1, c2, uu, vv, r2, out):
+    two = np.float32(2.0)
+    one = np.float32(1.0)
+    for t in range(c0.size):
+        a0, a1, a2 = c0[t], c1[t], c2[t]
+        s2 = two * a2
+        for j in range(uu.size):
+            u = uu[j]
+            d = vv[j] - (a0 + u * (a1 + a2 * u))
+            s = s2 * u + a1
+            out[t, j] = d * d < r2 * (one + s * s)
+
+
+def inlier_table(c0: np.ndarray, c1: np.ndarray, c2: np.ndarray, uu: np.ndarray, vv: np.ndarray, residual_px: float):
+    """(trials, points) bool: point j within ``residual_px`` of trial t's parabola (first-order normal distance).
+
+    ``c0, c1, c2`` (trials,) and ``uu, vv`` (points,) float32, ``u`` centred;
+    :math:`|v - p(u)| / \\sqrt{1 + p'(u)^2} < r \\iff (v - p(u))^2 < r^2 (1 + p'(u)^2)`.
+    """
+    c0, c1, c2 = (np.ascontiguousarray(c, dtype=np.float32).ravel() for c in (c0, c1, c2))
+    uu, vv = (np.ascontiguousarray(a, dtype=np.float32).ravel() for a in (uu, vv))
+    r2 = np.float32(residual_px * residual_px)
+    if compiled(c0.size * uu.size, _S_PER_ELEMENT):
+        out = np.empty((c0.size, uu.size), dtype=bool)
+        _inlier_table(c0, c1, c2, uu, vv, r2, out)
+        return out
+    c0t, c1t, c2t, u, v = c0[:, None], c1[:, None], c2[:, None], uu[None, :], vv[None, :]
+    dv = np.multiply(c2t, u)  # in place, the same float32 steps as vv - (c0t + u * (c1t + c2t * u))
+    dv += c1t
+    dv *= u
+    dv += c0t
+    np.subtract(v, dv, out=dv)
+    dv *= dv
+    bound = np.multiply(np.float32(2.0) * c2t, u)
+    bound += c1t
+    bound *= bound
+    bound += np.float32(1.0)
+    bound *= r2
+    return dv < bound
