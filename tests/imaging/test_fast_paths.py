@@ -306,3 +306,25 @@ def test_segment_same_with_and_without_compiled_kernels():
             out.append((r.tip_px, r.entry_px, r.coefficients, r.curve_px, r.snr, r.confidence, r.inliers, r.polarity))
         for a, b in zip(*out):
             np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.tuples(st.integers(1, 40), st.integers(1, 40)), st.integers(0, 10**6), st.integers(1, 300), st.booleans())
+def test_bilinear_samples_equal_map_coordinates(shape, seed, n, compiled):
+    from needlebend.imaging.segment_kernel import sample
+
+    rng = np.random.default_rng(seed)
+    img = (rng.normal(size=shape) * rng.choice([1.0, 100.0, 1e-3])).astype(np.float32)
+    rows = rng.uniform(-3, shape[0] + 2, n)
+    cols = rng.uniform(-3, shape[1] + 2, n)
+    on_grid = rng.random(n) < 0.3  # whole pixels, the last row and column, -0.0: where the edge rules act
+    rows[on_grid] = rng.integers(-1, shape[0] + 1, on_grid.sum())
+    cols[on_grid] = rng.integers(-1, shape[1] + 1, on_grid.sum())
+    rows[0], cols[0] = shape[0] - 1, shape[1] - 1
+    if n > 1:
+        rows[1], cols[1] = -0.0, shape[1] - 1
+    ref = ndi.map_coordinates(img, np.stack([rows, cols]), order=1, mode="nearest")
+    with kernels(compiled):
+        got = sample(img, rows, cols)
+    assert got.dtype == ref.dtype
+    np.testing.assert_array_equal(got, ref)

@@ -191,14 +191,15 @@ def _fill_convex(mask: np.ndarray) -> np.ndarray:
     or shadow inside the region is filled) at a fraction of the cost.
     """
 
-    def rows_filled(m):
-        cols = m.shape[1]
-        first = np.argmax(m, axis=1)  # 0 on an empty row: the row's any() clears it
-        last = cols - 1 - np.argmax(m[:, ::-1], axis=1)
-        j = np.arange(cols)
-        return (j >= first[:, None]) & (j <= last[:, None]) & m.any(axis=1)[:, None]
+    def filled(m, axis):  # between the first and the last True along axis (argmax: the first True)
+        n = m.shape[axis]
+        first = np.expand_dims(np.argmax(m, axis=axis), axis)
+        last = n - 1 - np.expand_dims(np.argmax(np.flip(m, axis), axis=axis), axis)
+        idx = np.expand_dims(np.arange(n), 1 - axis)
+        return (idx >= first) & (idx <= last) & m.any(axis=axis, keepdims=True)
 
-    return rows_filled(rows_filled(mask).T).T | rows_filled(mask)
+    rows = filled(mask, 1)
+    return filled(rows, 0) | rows
 
 
 def _extreme3(img: np.ndarray, op) -> np.ndarray:

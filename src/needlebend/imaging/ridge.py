@@ -140,7 +140,7 @@ def ridge_strength(image: np.ndarray, sigmas, polarities=("bright",)) -> dict:
                 r = np.float32(s * s) * np.maximum(lam, 0.0)
             kept = best[pol]
             win = r > kept[0]  # the first scale where R is largest (a running strict maximum from 0)
-            best[pol] = [np.where(win, val, old) for val, old in zip((r, hrr, hrc, hcc, lam), kept)]
+            best[pol] = _select(win, (r, hrr, hrc, hcc, lam), kept)
     result = {}
     for pol in polarities:
         r, hrr, hrc, hcc, lam = best[pol]  # all 0 where R is 0 (no scale won)
@@ -157,6 +157,19 @@ def ridge_strength(image: np.ndarray, sigmas, polarities=("bright",)) -> dict:
         nr[flat], nc[flat] = 1.0, 0.0
         result[pol] = (r, nr.astype(np.float32, copy=False), nc.astype(np.float32, copy=False))
     return result
+
+
+def _select(win: np.ndarray, new, old) -> list:
+    """``[np.where(win, a, b) for a, b in zip(new, old)]`` for float32 arrays, by bit masks (no branches: 2x faster)."""
+    keep_new = win.astype(np.int32)
+    np.negative(keep_new, out=keep_new)  # all bits set where win
+    keep_old = ~keep_new
+    out = []
+    for a, b in zip(new, old):
+        bits = np.bitwise_and(a.view(np.int32), keep_new)
+        bits |= np.bitwise_and(b.view(np.int32), keep_old)
+        out.append(bits.view(np.float32))
+    return out
 
 
 def _ridge_strength_compiled(img, sigmas, polarities) -> dict:
@@ -253,8 +266,7 @@ def ridge_points(
         return RidgePoints(rr.astype(float), cc.astype(float), np.empty(0), noise)
     d = 2.0 * radius_px + smooth_sigma
     n_r, n_c = nr[rr, cc], nc[rr, cc]
-    coords = np.stack([np.r_[rr, rr + d * n_r, rr - d * n_r], np.r_[cc, cc + d * n_c, cc - d * n_c]])
-    vals = ndi.map_coordinates(smoothed, coords, order=1, mode="nearest").reshape(3, rr.size)
+    vals = _sk.sample(smoothed, np.r_[rr, rr + d * n_r, rr - d * n_r], np.r_[cc, cc + d * n_c, cc - d * n_c]).reshape(3, rr.size)
     sign = 1.0 if polarity == "bright" else -1.0
     contrast = np.minimum(sign * (vals[0] - vals[1]), sign * (vals[0] - vals[2]))
     ev = contrast / noise

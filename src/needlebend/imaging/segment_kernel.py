@@ -21,6 +21,8 @@ The kernels:
     eigenvalue kept.
 :func:`normals`
     the unit eigenvector across the line from the kept Hessian.
+:func:`sample`
+    bilinear samples of an image (scipy's ``map_coordinates`` of order 1).
 :func:`inlier_table`
     RANSAC's trials x points table of :math:`(v - p(u))^2 < r^2 (1 + p'(u)^2)`.
 """
@@ -34,10 +36,16 @@ import numpy as np
 from ..model import kernel as _kernel
 from ..model.kernel import jit
 
-__all__ = ["compiled", "forced", "scale_update", "normals", "inlier_table"]
+__all__ = ["compiled", "forced", "scale_update", "normals", "sample", "inlier_table"]
 
 #: numpy's float32 work per element of the inlier table, s (sizes the tally).
 _S_PER_ELEMENT = 3e-9
+
+#: scipy's time per bilinear sample, s (sizes the tally).
+_S_PER_SAMPLE = 5e-8
+
+#: Elements per block of the numpy inlier table (two float32 temporaries of this size fit in the L2 cache).
+_CHUNK = 32768
 
 
 _forced: list = [None]  # None: the tally decides; True / False: within forced()
@@ -73,38 +81,45 @@ def forced(flag: bool):
 
 # ------------------------------------------------------------------ ridge measure
 @jit
-def _diff(f, i, j, axis):
-    """numpy.gradient of ``f`` at (i, j) along ``axis``: central difference / 2 inside, one-sided at the ends."""
-    n = f.shape[axis]
-    if axis == 0:
-        if i == 0:
-            return f[1, j] - f[0, j]
-        if i == n - 1:
-            return f[n - 1, j] - f[n - 2, j]
-        return (f[i + 1, j] - f[i - 1, j]) / np.float32(2.0)
-    if j == 0:
-        return f[i, 1] - f[i, 0]
-    if j == n - 1:
-        return f[i, n - 1] - f[i, n - 2]
-    return (f[i, j + 1] - f[i, j - 1]) / np.float32(2.0)
+def _rows_diff(f, out):
+    """numpy.gradient of ``f`` along the rows: central difference / 2 inside, one-sided on the first and last row."""
+    rows, cols = f.shape
+    two = np.float32(2.0)
+    for j in range(cols):
+        out[0, j] = f[1, j] - f[0, j]
+        out[rows - 1, j] = f[rows - 1, j] - f[rows - 2, j]
+    for i in range(1, rows - 1):
+        for j in range(cols):
+            out[i, j] = (f[i + 1, j] - f[i - 1, j]) / two
 
 
 @jit
-def _scale_update(smooth, s2, bright, best_b, dark, best_d, g_r, g_c):
+def _cols_diff(f, out):
+    """numpy.gradient of ``f`` along the columns."""
+    rows, cols = f.shape
+    two = np.float32(2.0)
+    for i in range(rows):
+        out[i, 0] = f[i, 1] - f[i, 0]
+        for j in range(1, cols - 1):
+            out[i, j] = (f[i, j + 1] - f[i, j - 1]) / two
+        out[i, cols - 1] = f[i, cols - 1] - f[i, cols - 2]
+
+
+@jit
+def _scale_update(smooth, s2, bright, best_b, dark, best_d, g_r, g_c, h_rr, h_rc, h_cc):
     """The compiled :func:`scale_update` (``best_*``: (5, rows, cols) float32 of R, hrr, hrc, hcc, lambda)."""
     rows, cols = smooth.shape
-    for i in range(rows):
-        for j in range(cols):
-            g_r[i, j] = _diff(smooth, i, j, 0)
-            g_c[i, j] = _diff(smooth, i, j, 1)
+    _rows_diff(smooth, g_r)
+    _cols_diff(smooth, g_c)
+    _rows_diff(g_r, h_rr)
+    _cols_diff(g_r, h_rc)
+    _cols_diff(g_c, h_cc)
     half = np.float32(0.5)
     quarter = np.float32(0.25)
     zero = np.float32(0.0)
     for i in range(rows):
         for j in range(cols):
-            hrr = _diff(g_r, i, j, 0)
-            hrc = _diff(g_r, i, j, 1)
-            hcc = _diff(g_c, i, j, 1)
+            hrr, hrc, hcc = h_rr[i, j], h_rc[i, j], h_cc[i, j]
             half_tr = half * (hrr + hcc)
             diff = hrr - hcc
             root = np.sqrt(quarter * (diff * diff) + hrc * hrc)
@@ -135,12 +150,10 @@ def scale_update(smooth: np.ndarray, s2: np.float32, best: dict) -> None:
     float32 array of R, hrr, hrc, hcc and the eigenvalue used, at the best
     scale so far (zeros at the start). Needs at least 2 x 2 pixels.
     """
-    rows, cols = smooth.shape
     empty = np.zeros((5, 1, 1), dtype=np.float32)
-    g_r = np.empty_like(smooth)
-    g_c = np.empty_like(smooth)
+    work = [np.empty_like(smooth) for _ in range(5)]  # g_r, g_c, h_rr, h_rc, h_cc
     _scale_update(smooth, np.float32(s2), "bright" in best, best.get("bright", empty), "dark" in best,
-                  best.get("dark", empty), g_r, g_c)
+                  best.get("dark", empty), *work)
 
 
 @jit
@@ -174,6 +187,69 @@ def normals(kept: np.ndarray):
     return nr, nc
 
 
+# ------------------------------------------------------------------ bilinear samples
+@jit
+def _upper_index(i1, n):
+    """scipy.ndimage's index for the upper neighbour ``i1`` >= ``n`` (its mirror at the edge; 0 when n is 1)."""
+    if n <= 1:
+        return 0
+    s2 = 2 * n - 2
+    idx = i1 - s2 * (i1 // s2)
+    return s2 - idx if idx >= n else idx
+
+
+@jit
+def _bilinear(img, rows, cols, out):
+    n_r, n_c = img.shape
+    for k in range(rows.size):
+        r, c = rows[k], cols[k]
+        if r < 0.0:  # mode "nearest": the coordinate clamped to the image
+            r = 0.0
+        elif r > n_r - 1:
+            r = np.float64(n_r - 1)
+        if c < 0.0:
+            c = 0.0
+        elif c > n_c - 1:
+            c = np.float64(n_c - 1)
+        fr, fc = np.floor(r), np.floor(c)
+        a0 = 1.0 - (r - fr)  # spline weights of order 1: 1 - x, then 1 minus that
+        a1 = 1.0 - a0
+        b0 = 1.0 - (c - fc)
+        b1 = 1.0 - b0
+        i0, j0 = int(fr), int(fc)
+        i1, j1 = i0 + 1, j0 + 1
+        if i1 >= n_r:
+            i1 = _upper_index(i1, n_r)
+            i0 = 0 if n_r <= 1 else i0
+        if j1 >= n_c:
+            j1 = _upper_index(j1, n_c)
+            j0 = 0 if n_c <= 1 else j0
+        t = 0.0
+        t += (np.float64(img[i0, j0]) * a0) * b0  # the corners in scipy's order, the weights row then column
+        t += (np.float64(img[i0, j1]) * a0) * b1
+        t += (np.float64(img[i1, j0]) * a1) * b0
+        t += (np.float64(img[i1, j1]) * a1) * b1
+        out[k] = t
+
+
+def sample(image: np.ndarray, rows, cols) -> np.ndarray:
+    """``scipy.ndimage.map_coordinates(image, [rows, cols], order=1, mode="nearest")`` (bilinear, edge clamped).
+
+    Compiled for float32 images (the same double sums as scipy's, bit for
+    bit, ~20x faster on a few thousand points); scipy itself otherwise.
+    """
+    rows = np.ascontiguousarray(rows, dtype=np.float64).ravel()
+    cols = np.ascontiguousarray(cols, dtype=np.float64).ravel()
+    finite = bool(np.isfinite(rows).all() and np.isfinite(cols).all())  # (NaN has no pixel to read)
+    if image.ndim == 2 and image.dtype == np.float32 and finite and compiled(rows.size, _S_PER_SAMPLE):
+        out = np.empty(rows.size, dtype=np.float32)
+        _bilinear(np.ascontiguousarray(image), rows, cols, out)
+        return out
+    from scipy import ndimage as ndi
+
+    return ndi.map_coordinates(image, np.stack([rows, cols]), order=1, mode="nearest")
+
+
 # ------------------------------------------------------------------ RANSAC
 @jit
 def _inlier_table(c0, c1, c2, uu, vv, r2, out):
@@ -203,15 +279,23 @@ def inlier_table(c0: np.ndarray, c1: np.ndarray, c2: np.ndarray, uu: np.ndarray,
         _inlier_table(c0, c1, c2, uu, vv, r2, out)
         return out
     c0t, c1t, c2t, u, v = c0[:, None], c1[:, None], c2[:, None], uu[None, :], vv[None, :]
-    dv = np.multiply(c2t, u)  # in place, the same float32 steps as vv - (c0t + u * (c1t + c2t * u))
-    dv += c1t
-    dv *= u
-    dv += c0t
-    np.subtract(v, dv, out=dv)
-    dv *= dv
-    bound = np.multiply(np.float32(2.0) * c2t, u)
-    bound += c1t
-    bound *= bound
-    bound += np.float32(1.0)
-    bound *= r2
-    return dv < bound
+    out = np.empty((c0.size, uu.size), dtype=bool)
+    rows = max(1, _CHUNK // max(uu.size, 1))  # trials per block: its temporaries stay in the cache
+    dv = np.empty((min(rows, c0.size), uu.size), dtype=np.float32)
+    bound = np.empty_like(dv)
+    for a in range(0, c0.size, rows):
+        b = min(c0.size, a + rows)
+        d, q = dv[: b - a], bound[: b - a]
+        np.multiply(c2t[a:b], u, out=d)  # in place, the same float32 steps as v - (c0t + u * (c1t + c2t * u))
+        d += c1t[a:b]
+        d *= u
+        d += c0t[a:b]
+        np.subtract(v, d, out=d)
+        d *= d
+        np.multiply(np.float32(2.0) * c2t[a:b], u, out=q)
+        q += c1t[a:b]
+        q *= q
+        q += np.float32(1.0)
+        q *= r2
+        np.less(d, q, out=out[a:b])
+    return out
