@@ -26,6 +26,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/virtual_sensor.py
 	$(BIN)/python benchmarks/recordings.py
 	$(BIN)/python benchmarks/simulator.py
+	$(BIN)/python benchmarks/simulate_images.py
 	$(BIN)/python benchmarks/imaging.py --quick
 	$(BIN)/python benchmarks/live.py
 

@@ -1,0 +1,127 @@
+"""Benchmark of ``needlebend simulate --images``: 10 insertions rendered, written and measured from their images.
+
+Two parts, both written to ``benchmarks/results.json``:
+
+* the command as a user runs it (a fresh process; wall time and CPU time of
+  the process and its workers), ``--jobs 1`` (the baseline: one process) and
+  ``--jobs 2`` (the default) in the same run, per preset, against the target
+  of 8 s for 10 insertions;
+* where the time goes, in this process with one worker: CPU time per
+  insertion spent rendering the frames (:mod:`needlebend.imaging.synthetic`),
+  measuring them (:func:`needlebend.imaging.transverse.track`,
+  :func:`needlebend.imaging.longitudinal.segment`), writing them, and the
+  rest (the simulator, the sensor draws, the dataset's tables and validation).
+
+The machine may be shared: the CPU time is what the processes themselves
+spent; the wall time also says how busy the machine was (printed first).
+
+Run: ``.venv/bin/python benchmarks/simulate_images.py [--presets gelatin,biological] [--insertions 10] [--repeats 1]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from _bench import machine, write_results  # noqa: E402 (benchmarks/ is on sys.path)
+
+TARGET = 8.0
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _children_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def run_command(preset: str, n: int, jobs: int, out: Path) -> tuple[float, float]:
+    """(wall s, CPU s) of one ``needlebend simulate --images`` in a fresh process (its workers included)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    cmd = [sys.executable, "-m", "needlebend.cli", "simulate", "--preset", preset, "--insertions", str(n), "--out", str(out),
+           "--seed", "1", "--images", "--jobs", str(jobs), "--force"]
+    c0, t0 = _children_cpu(), time.perf_counter()
+    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0, _children_cpu() - c0
+
+
+def stages(preset: str, n: int, out: Path) -> dict:
+    """CPU time per insertion in rendering, measuring, writing and the rest (one process)."""
+    from needlebend.experiments import image_measurement as im
+    from needlebend.experiments.presets import PRESETS
+    from needlebend.experiments.simulate import simulate_experiment
+    from needlebend.imaging import longitudinal, synthetic, transverse
+
+    spent = {"render": 0.0, "measure": 0.0, "write": 0.0}
+    patched = [(synthetic, "transverse_sequence", "render"), (synthetic, "longitudinal_image", "render"),
+               (transverse, "track", "measure"), (longitudinal, "segment", "measure"), (im.ImageMeasurement, "_write", "write")]
+    originals = []
+    for owner, name, stage in patched:
+        fn = getattr(owner, name)
+        originals.append((owner, name, fn))
+
+        def timed(*args, _fn=fn, _stage=stage, **kwargs):
+            t0 = time.process_time()
+            try:
+                return _fn(*args, **kwargs)
+            finally:
+                spent[_stage] += time.process_time() - t0
+
+        setattr(owner, name, timed)
+    try:
+        c0 = time.process_time()
+        simulate_experiment(preset, n, out, seed=1, force=True, measure=im.ImageMeasurement.for_preset(PRESETS[preset]))
+        total = time.process_time() - c0
+    finally:
+        for owner, name, fn in originals:
+            setattr(owner, name, fn)
+    spent["other"] = total - sum(spent.values())
+    return {k: v / n for k, v in spent.items()} | {"total": total / n}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--presets", default="gelatin,biological")
+    ap.add_argument("--insertions", type=int, default=10)
+    ap.add_argument("--repeats", type=int, default=1)
+    args = ap.parse_args(argv)
+    presets = [p.strip() for p in args.presets.split(",") if p.strip()]
+    print(f"machine: {machine()}")
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    rows, ok = [], True
+    print(f"simulate --images, {args.insertions} insertions (a fresh process; median of {args.repeats})")
+    print(f"{'preset':12s} {'jobs':>4s} {'wall s':>8s} {'cpu s':>8s}  target (wall)")
+    with tempfile.TemporaryDirectory() as tmp:
+        for preset in presets:
+            for jobs in (1, 2):
+                runs = [run_command(preset, args.insertions, jobs, Path(tmp) / f"{preset}-{jobs}") for _ in range(args.repeats)]
+                wall, cpu = statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
+                met = wall <= TARGET
+                ok &= met or jobs == 1
+                print(f"{preset:12s} {jobs:4d} {wall:8.2f} {cpu:8.2f}  "
+                      + (f"≤ {TARGET:g} s {'met' if met else 'MISSED'}" if jobs == 2 else "(baseline: one process)"))
+                rows.append({"task": f"simulate --images, preset {preset}, {args.insertions} insertions, --jobs {jobs}",
+                             "median_wall_s": wall, "median_cpu_s": cpu, "target_s": TARGET if jobs == 2 else None,
+                             "repeats": args.repeats})
+        print(f"\nCPU time per insertion, one process ({min(args.insertions, 3)} insertions)")
+        print(f"{'preset':12s} {'render':>8s} {'measure':>8s} {'write':>8s} {'other':>8s} {'total':>8s}")
+        for preset in presets:
+            st = stages(preset, min(args.insertions, 3), Path(tmp) / f"{preset}-stages")
+            print(f"{preset:12s} " + " ".join(f"{st[k]:8.3f}" for k in ("render", "measure", "write", "other", "total")))
+            rows.append({"task": f"simulate --images stages per insertion, preset {preset}",
+                         **{f"cpu_{k}_s": v for k, v in st.items()}})
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    path = write_results("simulate_images", rows)
+    print(f"\nfigures written to {path}")
+    print("all targets met" if ok else "SOME TARGETS MISSED")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
