@@ -363,13 +363,11 @@ def _chain_band(ke: np.ndarray, n_nodes: int, spring: float) -> np.ndarray:
     """
     size = 2 * n_nodes
     ab = np.zeros((7, size))
-    j = np.arange(n_nodes)  # element between node j+1 (a: ke[:2]) and node j (b: ke[2:])
-    idx = (2 * j + 2, 2 * j + 3, 2 * j, 2 * j + 1)
+    first = (2, 3, 0, 1)  # element j (between node j+1: ke[:2], and node j: ke[2:]) holds DOFs 2j + first[r]
     for r in range(4):
         for c in range(4):
-            gi, gj = idx[r], idx[c]
-            ok = (gi < size) & (gj < size)
-            np.add.at(ab, (3 + gi[ok] - gj[ok], gj[ok]), ke[r, c])
+            count = (size - max(first[r], first[c]) + 1) // 2  # the elements whose two DOFs are in the chain
+            ab[3 + first[r] - first[c], first[c]:first[c] + 2 * count:2] += ke[r, c]
     ab[3, 2::2] += spring  # a scalar, or one per node 1 … n_nodes − 1
     return ab
 

@@ -33,7 +33,14 @@ nothing outside it.
 
 Replanning: identify again with the newer observations (the flips made so far
 in ``model.flips``) and plan from the newer depth; ``tip_offset`` (the
-measured tip at c) shifts the predicted path to pass through it.
+measured tip at c) shifts the predicted path to pass through it. Once a flip
+has been made at the band's end, a later flip can only turn the tip back the
+way the load first bent it, so replanning cannot bring a tip that falls short
+of the axis any closer (benchmarks/steering_reach.py checks this on the
+simulator: the truth's best flip from 40 mm is the planner's, within 2 µm).
+
+A layered path-memory fit (:func:`needlebend.model.path_fit.identify_layered_path`,
+``k1_given`` False) plans with both layers: its ``k1`` sets the lower one.
 SI units.
 """
 
