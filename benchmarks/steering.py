@@ -27,7 +27,7 @@ from 40 mm the first flip is made at once, at the band's end, and nothing is
 left to decide). ``benchmarks/steering_reach.py`` gives the truth's best for
 item 2.
 
-Run: ``PYTHONPATH=src .venv/bin/python benchmarks/steering.py [--insertions 10] [--quick]`` (about 40 min on 2 shared
+Run: ``PYTHONPATH=src .venv/bin/python benchmarks/steering.py [--insertions 10] [--quick]`` (about 30 min on 2 shared
 cores; ``--quick``: 3 insertions per tissue).
 Medians and maxima over insertions; the figures depend on the machine (printed first).
 """
