@@ -60,6 +60,7 @@ from scipy import ndimage as ndi
 from .needle_fit import Curve, QuadraticModel, arc_table, fit_needle
 from .region import border_distance
 from .ridge import image_noise, needle_sigmas, reduce, ridge_points, ridge_strength, work_scale
+from .segment_kernel import sample
 
 __all__ = ["RidgeCurve", "ridge_curve", "MIN_EVIDENCE", "MIN_COVERAGE"]
 
@@ -252,7 +253,7 @@ def _centre_offset(crop, model: QuadraticModel, u_lo: float, u_hi: float, axis: 
     pu = uu[None, :] + t[:, None] * nu[None, :]
     pv = vv[None, :] + t[:, None] * nv[None, :]
     coords = np.stack([pv.ravel(), pu.ravel()]) if axis == "x" else np.stack([pu.ravel(), pv.ravel()])
-    prof = sign * ndi.map_coordinates(crop, coords, order=1, mode="nearest").reshape(t.size, uu.size).mean(axis=1)
+    prof = sign * sample(crop, coords[0], coords[1]).reshape(t.size, uu.size).mean(axis=1)  # map_coordinates, order 1
     if sign > 0:
         grad = np.gradient(ndi.gaussian_filter1d(prof, max(1.0, 0.25 * r / step)), step)
         score = np.where((t >= -2.0 * r) & (t <= r), grad, -np.inf)
