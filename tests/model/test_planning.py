@@ -239,3 +239,23 @@ def test_planning_with_layers():
 def test_layered_bad_input(kwargs, match):
     with pytest.raises(ValueError, match=match):
         identify_layered_path(PathMemoryModel(NEEDLE), Q, _layer_obs(), **kwargs)
+
+
+def test_the_plan_from_40mm_is_the_simulators_best_flip():
+    # the simulator itself, flipped at depths from 40 mm: the offset at 140 mm is monotone in the flip depth, the
+    # best is the earliest flip, short of the axis, and the planner (nearest end of its band) flips there too
+    preset = PRESETS["biological"]
+    tissue = nominal_tissue(preset)
+    d = np.round(np.arange(0.01, 0.0401, 0.002), 6)
+    obs = np.column_stack([d, simulate_insertion(preset.needle, tissue, d).tip_lateral])
+    fit = identify_path(PathMemoryModel(preset.needle), preset.tip_load, obs)
+    p = plan(fit, current_depth=0.04, target_depth=0.14, nearest=True)
+    assert p.flips == (0.04,) and p.band[0] > 0.0
+
+    def final(flips):
+        return float(simulate_insertion(preset.needle, tissue, [0.14], flips=flips).tip_lateral[-1])
+
+    truth = [final((f,)) for f in (0.04, 0.045, 0.06)] + [final(())]
+    assert 0.0 < truth[0] < truth[1] < truth[2] < truth[3]
+    assert final((0.04, 0.05)) > truth[0]  # a second flip turns the tip back the way the load bent it
+    assert abs(p.predicted_offset - truth[0]) < 0.02e-3  # measured: 0.279 (plan) and 0.295 mm (simulator)
