@@ -112,6 +112,7 @@ class Curve:
     score: float
     evidence: float = 0.0
     support: np.ndarray | None = None  # every inlier of the model, before the cut to one run
+    others: tuple = ()  # the other curves the sequential fit found (set on the curve fit_needle returns)
 
 
 def _longest_run(u: np.ndarray, gap: float) -> np.ndarray:
@@ -284,6 +285,8 @@ def fit_needle(
     curve to a factor in [0, 1] (0: not the needle) that multiplies its summed
     evidence, and the best judged score wins. With a known entry every curve
     passes within ``settings.entry_tolerance_px`` of it and starts there.
+    The returned curve's ``others`` are the other curves fitted (walls,
+    reverberations, ...), for the caller to judge what lies near the needle.
 
     The search stops as soon as what is left cannot outscore the best needle
     so far, or ``min_score`` (a needle already found in the other polarity).
@@ -372,7 +375,8 @@ def fit_needle(
                 + (" (check entry_px)" if entry_uv is not None else "")
             )
         raise ValueError("no needle found: too few candidate pixels (check polarity and the image)")
-    return max(ok, key=lambda c: c.score)
+    best = max(ok, key=lambda c: c.score)
+    return dataclasses.replace(best, others=tuple(c for c in curves if c is not best))
 
 
 def arc_table(model: QuadraticModel, u0: float, u1: float, step: float = 0.25):

@@ -33,11 +33,15 @@ region's border, container walls and the bottom line; here:
    one radius below the upper edge of a bright needle, whose reverberation
    tail and shadow lie below it and pull the ridge filter's centre down; the
    middle of a dark one).
-6. The tip without an inserted length: along the fitted curve the contrast
-   profile (smoothed over one needle diameter; against the side above a
-   bright needle, both sides of a dark one) is followed from the entry; the tip is the last point above ``max(1, 0.4 x`` its median over
-   the inliers``)`` before a gap of ``run_gap`` px below it (the far end of the
-   inliers when the profile never rises above it).
+6. The tip without an inserted length (:mod:`.ridge_tip`): the change
+   point of the needle's evidence profile along the curve (against the side
+   above a bright needle, both sides of a dark one), in SDs of the same
+   profile on shifted copies of the curve (the frame's background); samples
+   on foreign structure -- a reference side as bright as the needle, a
+   bright ridge crossing the curve at more than 15 degrees, another fitted
+   curve that spans the region (an interface) -- count for nothing, and an
+   interface never extends the needle. The far end of the inliers when the
+   evidence never rises above the threshold.
 
 Without a given entry, a needle whose entry and tip (steps 5-6) lie within
 ``wall_reach`` of both edges of the region is a wall after all: no needle.
@@ -57,9 +61,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage as ndi
 
-from .needle_fit import Curve, QuadraticModel, arc_table, fit_needle
+from .needle_fit import Curve, QuadraticModel, fit_needle
 from .region import border_distance
 from .ridge import image_noise, needle_sigmas, reduce, ridge_points, ridge_strength, work_scale
+from .ridge_tip import change_point, tip_profile
 from .segment_kernel import sample
 
 __all__ = ["RidgeCurve", "ridge_curve", "MIN_EVIDENCE", "MIN_COVERAGE"]
@@ -178,54 +183,23 @@ def _coverage(u: np.ndarray, u_from: float, u_to: float, step: float) -> float:
     return float(bins.size) / n
 
 
-def _contrast_profile(geo: _Geometry, smoothed, model, u0, u1, sign, noise):
-    """Two-sided contrast / noise along the curve from u0 to u1, one sample a working px: (u, profile)."""
-    uu, s = arc_table(model, u0, u1, step=0.5)
-    grid = np.arange(0.0, s[-1] + 1e-9, float(geo.f))
-    ug = np.interp(grid, s, uu)
-    vg = model(ug)
-    slope = model.slope(ug)
-    norm = np.sqrt(1.0 + slope**2)
-    nu, nv = -slope / norm, 1.0 / norm
-    d = (2.0 * geo.rw + max(0.5, 0.5 * geo.rw)) * geo.f
-
-    def at(offset):
-        r, c = geo.uv_to_rc(ug + offset * nu, vg + offset * nv)
-        return ndi.map_coordinates(smoothed, np.stack([r, c]), order=1, mode="nearest")
-
-    centre, a, b = at(0.0), at(d), at(-d)
-    # a bright needle against the side above it (its reverberations and shadow lie below)
-    prof = (centre - b) / noise if sign > 0 else np.minimum(b - centre, a - centre) / noise
-    width = max(1, int(round(2.0 * geo.rw)))
-    return ug, ndi.uniform_filter1d(prof, width, mode="nearest")
+def _interfaces(geo: _Geometry, curve: Curve):
+    """(model, u_lo, u_hi) of the other fitted curves whose unbroken run spans the region wall to wall (step 6)."""
+    out = []
+    for other in curve.others:
+        lo, hi = geo.inside_run(other.model, 0.5 * (other.u_min + other.u_max))
+        if other.u_min - lo <= geo.wall_reach and hi - other.u_max <= geo.wall_reach:
+            out.append((other.model, other.u_min, other.u_max))
+    return tuple(out)
 
 
-def _profile_tip(geo, smoothed, curve, u_entry, direction, sign, noise) -> float | None:
-    """Step 5 of the module docstring."""
+def _profile_tip(geo, smoothed, normals, curve, u_start, direction, sign, noise, interfaces) -> float | None:
+    """Step 6 of the module docstring (:mod:`.ridge_tip`), from ``u_start`` towards the region's edge."""
     u_end = (geo.extent - 1.0) if direction > 0 else 0.0
-    if abs(u_end - u_entry) < 4:
+    if abs(u_end - u_start) < 4:
         return None
-    ug, prof = _contrast_profile(geo, smoothed, curve.model, u_entry, u_end, sign, noise)
-    on = (ug >= curve.u_min) & (ug <= curve.u_max)
-    if np.count_nonzero(on) < 3:
-        return None
-    thr = max(1.0, 0.4 * float(np.median(prof[on])))
-    r, c = geo.uv_to_rc(ug, curve.model(ug))
-    ri, ci = np.round(r).astype(int), np.round(c).astype(int)
-    inside = (ri >= 0) & (ri < geo.mask.shape[0]) & (ci >= 0) & (ci < geo.mask.shape[1])
-    inside[inside] = geo.dist[ri[inside], ci[inside]] > 1
-    above = (prof >= thr) & inside
-    gap_n = max(2, int(math.ceil(geo.run_gap / geo.f)))
-    start = int(np.flatnonzero(on)[0])
-    last, below = None, 0
-    for i in range(start, ug.size):
-        if above[i]:
-            last, below = i, 0
-        else:
-            below += 1
-            if below >= gap_n or not inside[i]:
-                break
-    return None if last is None else float(ug[last])
+    profile = tip_profile(geo, smoothed, normals, curve.model, u_start, u_end, sign, noise, (curve.u_min, curve.u_max), interfaces)
+    return change_point(profile)
 
 
 def _centre_offset(crop, model: QuadraticModel, u_lo: float, u_hi: float, axis: str, radius_px: float, sign: float) -> float:
@@ -378,12 +352,13 @@ def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, setting
                        f"needs {100 * MIN_COVERAGE:g} %)")
     sign = 1.0 if pol == "bright" else -1.0
     curve = dataclasses.replace(curve, model=_recentred(np.asarray(img, dtype=np.float32), curve, axis, geo.radius_px, sign, entry_uv))
+    normals, interfaces = strengths[pol][1:], _interfaces(geo, curve)
     if u_entry is None:  # the needle starts inside the region: where its profile begins, walking back from the far end
         far = curve.u_max if direction > 0 else curve.u_min
-        u_entry = _profile_tip(geo, smoothed, curve, far, -direction, sign, noise)
+        u_entry = _profile_tip(geo, smoothed, normals, curve, far, -direction, sign, noise, interfaces)
         if u_entry is None:
             u_entry = curve.u_min if direction > 0 else curve.u_max
-    u_tip = _profile_tip(geo, smoothed, curve, u_entry, direction, sign, noise)
+    u_tip = _profile_tip(geo, smoothed, normals, curve, u_entry, direction, sign, noise, interfaces)
     if u_tip is None:  # the profile never rose above its threshold: the far end of the inliers
         u_tip = curve.u_max if direction > 0 else curve.u_min
     if entry_uv is None:

@@ -1,0 +1,258 @@
+r"""The needle's tip along a fitted curve: where the needle's own evidence ends (``method="ridge"``).
+
+On real B-mode frames the tip is often the faintest part of the needle (the
+shaft's echo falls along it, with depth and with the angle to the beam), and
+past it the curve's extrapolation meets whatever lies there: a container wall
+or fascia longer and brighter than the needle, their reverberations, the
+needle's own shadow. A threshold relative to the shaft then stops short of a
+faint tip, and a rule "follow the profile across gaps" runs on into the next
+bright line. Here (:func:`tip_profile`, :func:`change_point`):
+
+1. **Evidence profile** (:func:`side_evidence`). Along the curve, one sample
+   per working pixel of arc from the entry to the scan region's edge: the
+   smoothed image at the curve minus its value ``d`` (two radii plus the
+   smoothing) to the side, over the image's noise, smoothed along over one
+   needle diameter. A bright needle is measured against the side above it
+   (towards the probe: its reverberations and its shadow lie below), a dark
+   one against the nearer in grey of its two sides.
+2. **Background statistics** (:func:`background`). The same statistic on
+   copies of the curve shifted across by 3, 5, 7, ... times ``d`` (inside the
+   region): its median ``m`` and robust SD ``s`` (1.4826 MAD) are the frame's
+   background, and the profile becomes ``z = (e - m) / s``. A faint tip
+   counts as long as it stands out of the background.
+3. **Foreign structure.** A sample is not the needle's, and carries no
+   weight, when its reference side is as bright as the needle (the median
+   centre brightness over the inliers: a wall above the curve says nothing
+   of the needle), or when it is bright (``z > TIP_THRESHOLD``) and either
+   as bright as the needle with the ridge there not aligned with the curve
+   (the Hessian's eigenvector, :func:`.ridge.ridge_strength`, averaged over a
+   diameter, more than ``TIP_ALIGN_DEG`` off: the needle's ridge follows the
+   curve, a wall crossing it does not), or within a needle radius plus the
+   fit's residual of an *interface*: another fitted curve whose run spans
+   the region wall to wall (a wall continuing beyond the tip at a small
+   angle is aligned with the curve, but it is a line of its own). Foreign
+   runs closer than a diameter are one.
+4. **One change point.** With increments ``z - theta`` on the known samples
+   (0 on foreign ones and in the border band), ``theta = max(TIP_THRESHOLD,
+   TIP_FRACTION x`` the needle's median ``z)``, the tip is where their
+   cumulative sum from the entry is largest: the maximum-likelihood change
+   point of a mean shift from the needle down to the background. A short
+   gap (a speckle null, a wall the needle passes through) is crossed when
+   the needle's evidence beyond it outweighs it; background beyond the tip
+   only lowers the sum. When foreign samples follow the peak, the tip lies
+   somewhere among them and the image cannot say where: along an interface
+   within ``TIP_ALIGN_DEG`` of the curve the tip is the peak (the interface,
+   not the needle, goes on), across a structure that crosses the curve it is
+   the middle of the foreign run (the least worst error).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage as ndi
+
+from .needle_fit import QuadraticModel, arc_table
+
+__all__ = ["TIP_THRESHOLD", "TIP_ALIGN_DEG", "TipProfile", "side_evidence", "background", "tip_profile", "change_point"]
+
+#: Evidence above the frame's background (in background SDs) that a sample of the needle must exceed on balance.
+TIP_THRESHOLD = 1.5
+
+#: Largest angle between the ridge's direction and the curve for a bright sample to be the needle's, degrees.
+TIP_ALIGN_DEG = 15.0
+
+#: Fraction of the needle's median evidence the threshold rises to when that is higher (a bright needle's
+#: blurred end is not more needle); the tip may be this much fainter than the shaft.
+TIP_FRACTION = 0.3
+
+#: Copies of the curve, each side, that sample the frame's background (step 2).
+BACKGROUND_COPIES = 6
+
+
+@dataclass(frozen=True)
+class TipProfile:
+    """Samples along the curve from the start (steps 1–3).
+
+    ``u``; ``z`` (background SDs); ``foreign`` (step 3); ``known`` (counted:
+    not foreign, outside the border band); ``inside`` the region; ``along``:
+    on an interface aligned with the curve; ``level``: the needle's median
+    ``z`` over its inliers' span.
+    """
+
+    u: np.ndarray
+    z: np.ndarray
+    foreign: np.ndarray
+    known: np.ndarray
+    inside: np.ndarray
+    along: np.ndarray
+    level: float
+
+
+@dataclass(frozen=True)
+class _Sides:
+    """Along a path, in noise levels and the needle's polarity: the contrast against the reference side
+    (smoothed along), the centre's and the reference side's brightness over the frame's level."""
+
+    contrast: np.ndarray
+    centre: np.ndarray
+    side: np.ndarray
+
+
+def _path(geo, model: QuadraticModel, u0: float, u1: float):
+    """Samples from u0 towards u1, one per working px of arc: u, v and the unit normal (nu, nv) in crop px."""
+    uu, s = arc_table(model, u0, u1, step=0.5)
+    grid = np.arange(0.0, s[-1] + 1e-9, float(geo.f))
+    ug = np.interp(grid, s, uu)
+    slope = model.slope(ug)
+    norm = np.sqrt(1.0 + slope**2)
+    return ug, model(ug), -slope / norm, 1.0 / norm
+
+
+def _offset(geo) -> float:
+    """Distance from the curve to the side samples, crop px: two radii plus the smoothing."""
+    return (2.0 * geo.rw + max(0.5, 0.5 * geo.rw)) * geo.f
+
+
+def side_evidence(geo, smoothed, ug, vg, nu, nv, sign: float, noise: float, level: float) -> _Sides:
+    """Step 1 along the samples ``(ug, vg)`` with unit normals ``(nu, nv)`` (arrays, the path along the last axis).
+
+    A bright needle is measured against the side above it (towards the
+    probe: its reverberations and its shadow lie below, and under a convex
+    probe the shadow fans out beyond the tip), a dark one against the nearer
+    in grey of its two sides. Contrast and centre are smoothed along over
+    one needle diameter, the side's brightness is its largest value over
+    that window (in noise levels over the frame's ``level``, in the needle's
+    polarity).
+    """
+    d = _offset(geo)
+    width = max(1, int(round(2.0 * geo.rw)))
+
+    def at(offset):
+        r, c = geo.uv_to_rc(ug + offset * nu, vg + offset * nv)
+        vals = ndi.map_coordinates(smoothed, np.stack([r.ravel(), c.ravel()]), order=1, mode="nearest").reshape(r.shape)
+        return sign * (vals - level) / noise
+
+    centre = at(0.0)
+    side = at(-d) if sign > 0 else np.maximum(at(-d), at(d))  # -d: above (v grows downwards)
+    return _Sides(ndi.uniform_filter1d(centre - side, width, axis=-1, mode="nearest"),
+                  ndi.uniform_filter1d(centre, width, axis=-1, mode="nearest"),
+                  ndi.maximum_filter1d(side, width, axis=-1, mode="nearest"))
+
+
+def _inside(geo, ug, vg, margin: float) -> np.ndarray:
+    """Samples more than ``margin`` working px inside the region."""
+    r, c = geo.uv_to_rc(ug, vg)
+    ri, ci = np.round(r).astype(int), np.round(c).astype(int)
+    ok = (ri >= 0) & (ri < geo.mask.shape[0]) & (ci >= 0) & (ci < geo.mask.shape[1])
+    ok[ok] = geo.dist[ri[ok], ci[ok]] > margin
+    return ok
+
+
+def background(geo, smoothed, path, sign, noise, level, needle_level):
+    """Step 2: (median, robust SD) of the contrast on shifted copies of the curve; (0, 1) when too few samples.
+
+    ``path`` is the curve's (u, v, nu, nv) (:func:`_path`); the copies are shifted in ``v`` (the same
+    polynomial plus a constant: the same normals). Samples whose reference side is as bright as the needle
+    (a wall, the needle itself) are left out.
+    """
+    ug, vg, nu, nv = path
+    d = _offset(geo)
+    shifts = d * np.array([side * (3 + 2 * j) for j in range(BACKGROUND_COPIES) for side in (1.0, -1.0)])
+    ug2, vg2 = np.broadcast_to(ug, (shifts.size, ug.size)), vg[None, :] + shifts[:, None]
+    ok = _inside(geo, ug2, vg2, geo.band_w + d / geo.f)
+    sides = side_evidence(geo, smoothed, ug2, vg2, nu, nv, sign, noise, level)
+    vals = sides.contrast[ok & (sides.side < needle_level)]
+    if vals.size < 20:
+        return 0.0, 1.0
+    med = float(np.median(vals))
+    sd = 1.4826 * float(np.median(np.abs(vals - med)))
+    return med, max(sd, 1e-6)
+
+
+def _aligned(geo, normals, ug, vg, nu, nv) -> np.ndarray:
+    """Step 3: the ridge's normal (Hessian eigenvector) within TIP_ALIGN_DEG of the curve's, over one diameter."""
+    nr, nc = normals
+    r, c = geo.uv_to_rc(ug, vg)
+    ri = np.clip(np.round(r).astype(int), 0, nr.shape[0] - 1)
+    ci = np.clip(np.round(c).astype(int), 0, nr.shape[1] - 1)
+    cr, cc = (nv, nu) if geo.axis == "x" else (nu, nv)  # the curve's normal as (row, col)
+    cos = nr[ri, ci] * cr + nc[ri, ci] * cc
+    width = max(1, int(round(2.0 * geo.rw)))
+    mean_cos2 = ndi.uniform_filter1d(2.0 * cos * cos - 1.0, width, mode="nearest")  # cos 2 Delta: no sign ambiguity
+    return mean_cos2 >= math.cos(2.0 * math.radians(TIP_ALIGN_DEG))
+
+
+def _on_interface(geo, interfaces, model, ug, vg):
+    """Step 3: samples within a needle radius (plus the fit's residual) of an interface's inlier stretch,
+    and those of them where the interface runs within TIP_ALIGN_DEG of the curve."""
+    on = np.zeros(ug.size, dtype=bool)
+    along = np.zeros(ug.size, dtype=bool)
+    band = geo.radius_px + max(2.0, 0.8 * geo.f)
+    heading = np.arctan(model.slope(ug))
+    for other, lo, hi in interfaces:
+        near = (ug >= lo - geo.run_gap) & (ug <= hi + geo.run_gap) & (other.residuals(ug, vg) <= band)
+        on |= near
+        along |= near & (np.abs(np.arctan(other.slope(ug)) - heading) < math.radians(TIP_ALIGN_DEG))
+    return on, along
+
+
+def tip_profile(geo, smoothed, normals, model, u0, u1, sign, noise, span, interfaces=()) -> TipProfile:
+    """Steps 1–3 from ``u0`` towards ``u1``.
+
+    ``normals`` are the ridge filter's (n_row, n_col) on the working grid,
+    ``span`` the (u_min, u_max) of the needle's inliers (the needle's level
+    is their median) and ``interfaces`` the (model, u_lo, u_hi) of other
+    curves that span the region.
+    """
+    path = _path(geo, model, u0, u1)
+    ug, vg, nu, nv = path
+    valid = geo.valid[::2, ::2]
+    level = float(np.median(smoothed[::2, ::2][valid])) if np.any(valid) else float(np.median(smoothed))
+    on = (ug >= span[0]) & (ug <= span[1])
+    sides = side_evidence(geo, smoothed, ug, vg, nu, nv, sign, noise, level)
+    needle_level = float(np.median(sides.centre[on] if np.count_nonzero(on) >= 3 else sides.centre))
+    med, sd = background(geo, smoothed, path, sign, noise, level, needle_level)
+    z = (sides.contrast - med) / sd
+    bright = z > TIP_THRESHOLD
+    aligned = _aligned(geo, normals, ug, vg, nu, nv)
+    crossing = bright & (sides.centre >= needle_level) & ~aligned
+    on_interface, along = _on_interface(geo, interfaces, model, ug, vg)
+    interface = bright & on_interface
+    foreign = (sides.side >= needle_level) | crossing | interface
+    width = max(1, int(round(2.0 * geo.rw)))
+    foreign = ndi.binary_closing(np.pad(foreign, width), np.ones(width, dtype=bool))[width:-width]  # one structure, not a few
+    known = ~foreign & _inside(geo, ug, vg, geo.band_w)
+    zl = z[on & known]
+    return TipProfile(ug, z, foreign, known, _inside(geo, ug, vg, 1.0), interface & along,
+                      float(np.median(zl)) if zl.size >= 3 else 0.0)
+
+
+def change_point(profile: TipProfile) -> float | None:
+    """Step 4: the ``u`` where the summed ``z - threshold`` over known samples (up to leaving the region) peaks.
+
+    The threshold is ``max(TIP_THRESHOLD, TIP_FRACTION x profile.level)``.
+    When the peak is followed by foreign samples (the curve runs into a
+    structure of its own), the needle may go on inside it: the tip is the
+    middle of that stretch when the structure crosses the curve, the peak
+    itself when it runs along it (an interface within ``TIP_ALIGN_DEG``: it,
+    not the needle, goes on). None when the sum never rises above zero.
+    """
+    first = np.flatnonzero(profile.inside)
+    if first.size == 0:
+        return None
+    out = np.flatnonzero(~profile.inside[first[0]:])  # the samples before the region's edge do not count
+    n = int(first[0] + out[0]) if out.size else profile.u.size
+    theta = max(TIP_THRESHOLD, TIP_FRACTION * profile.level)
+    total = np.cumsum(np.where(profile.known[:n], profile.z[:n] - theta, 0.0))
+    k = int(np.argmax(total))  # the first of equal sums: foreign samples after it add nothing
+    if total[k] <= 0:
+        return None
+    j = k
+    while j + 1 < n and profile.foreign[j + 1]:
+        j += 1
+    if j == k or np.any(profile.along[k + 1 : j + 1]):
+        return float(profile.u[k])
+    return float(0.5 * (profile.u[k] + profile.u[j]))
