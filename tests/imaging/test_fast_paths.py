@@ -328,3 +328,36 @@ def test_bilinear_samples_equal_map_coordinates(shape, seed, n, compiled):
         got = sample(img, rows, cols)
     assert got.dtype == ref.dtype
     np.testing.assert_array_equal(got, ref)
+
+
+def test_nan_coordinates_are_left_to_scipy():
+    from needlebend.imaging.segment_kernel import sample
+
+    img = np.arange(12, dtype=np.float32).reshape(3, 4)
+    rows, cols = np.array([0.5, np.nan, 1.0]), np.array([1.5, 1.0, np.inf])
+    ref = ndi.map_coordinates(img, np.stack([rows, cols]), order=1, mode="nearest")
+    with kernels(True):
+        np.testing.assert_array_equal(sample(img, rows, cols), ref)
+
+
+def test_one_segment_call_does_not_load_numba():
+    # the compiled kernels pay only in a stream: one call (a `needlebend segment`) runs the numpy path
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (
+        "import sys\n"
+        "from needlebend.imaging.longitudinal import segment\n"
+        "from needlebend.imaging.synthetic_bmode import bmode_frame, random_bmode_scene\n"
+        "scene = random_bmode_scene(7)\n"
+        "img, _ = bmode_frame(scene, 7)\n"
+        "segment(img, scene.pixel_spacing_m)\n"
+        "print('numba' in sys.modules)\n"
+    )
+    src = Path(__file__).resolve().parents[2] / "src"
+    env = {k: v for k, v in os.environ.items() if k != "NEEDLEBEND_KERNEL"}
+    env["PYTHONPATH"] = str(src) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True, timeout=300)
+    assert out.stdout.strip().splitlines()[-1] == "False"
