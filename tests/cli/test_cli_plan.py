@@ -89,3 +89,38 @@ def test_plan_unreachable_target_says_the_band_in_mm(capsys):
     assert err == (f"error: --target-offset-mm must be in [{lo * 1e3:g}, {hi * 1e3:g}] mm, the offsets reachable at "
                    "--target-depth-mm = 140 mm with at most 1 flip(s) from 40 mm (got 9)\n")
     assert 0.1 < lo * 1e3 < hi * 1e3 < 9
+
+
+#: Tip deflections of the path-memory model itself with a layer boundary at 50 mm, k below = k0·e^1.5 (printed to 0.1 µm).
+LAYERED = ["--observe", "10:0.0298", "--observe", "20:0.0799", "--observe", "30:0.1487", "--observe", "40:0.2362",
+           "--observe", "50:0.3424", "--observe", "60:0.4636", "--observe", "70:0.5978", "--observe", "80:0.7449",
+           "--observe", "90:0.9050", "--observe", "100:1.0779"]
+
+
+def test_plan_two_layers_finds_the_boundary_and_both_moduli(capsys):
+    args = ["plan", *G18, "--tip-load-n", "1.47", *LAYERED, "--target-depth-mm", "140", "--target-offset-mm", "1.75"]
+    code, out, err = run(capsys, *args, "--layers", "two", "--json")
+    assert code == 0, err
+    two = json.loads(out)
+    (top, below) = two["layers"]
+    assert top["from_mm"] == 0.0 and below["from_mm"] == pytest.approx(50.0, abs=1.0)
+    assert below["foundation_modulus_n_per_m2"] / top["foundation_modulus_n_per_m2"] == pytest.approx(np.exp(1.5), rel=0.05)
+    assert two["miss_mm"] == pytest.approx(0.0, abs=1e-3)
+    code, out, err = run(capsys, *args, "--json")  # one layer: a different (wrong) stiffness deep down, another flip
+    one = json.loads(out)
+    assert len(one["layers"]) == 1 and abs(one["flips_mm"][0] - two["flips_mm"][0]) > 1.0
+    code, out, err = run(capsys, *args, "--layers", "two", "--boundary-mm", "50", "--json")
+    assert code == 0 and json.loads(out)["layers"][1]["from_mm"] == 50.0
+
+
+@pytest.mark.parametrize("extra, text", [
+    (["--boundary-mm", "50"], "--boundary-mm needs --layers two (got --layers one)"),
+    (["--layers", "two", "--boundary-mm", "500"], "--boundary-mm must be in (0, 200] mm (got 500)"),
+    (["--layers", "two", "--model", "nonholonomic"], "--layers two needs --model path-memory (got --model nonholonomic)"),
+    (["--observe", "500:1"], "--observe no. 4: depth must be in (0, 200] mm (got 500)"),
+    (["--probe-depth-mm", "300"], "--probe-depth-mm must be in (0, 200) mm (got 300)"),
+    (["--probe-depth-mm", "35"], "--observe no. 1: depth must be in [--probe-depth-mm, 200] = [35, 200] mm (got 20)"),
+])
+def test_plan_fit_errors_are_said_in_mm_with_the_flags(capsys, extra, text):
+    code, out, err = run(capsys, "plan", *G18, "--tip-load-n", "1.47", *OBS, "--target-depth-mm", "140", *extra)
+    assert (code, out, err) == (2, "", f"error: {text}\n")

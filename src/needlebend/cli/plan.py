@@ -15,10 +15,10 @@ from rich.table import Table
 
 from .._checks import LengthError
 from ..model.nonholonomic import NonholonomicModel
-from ..model.path_fit import identify_path
+from ..model.path_fit import identify_layered_path, identify_path
 from ..model.path_memory import PathMemoryModel
 from ..model.planning import MAX_FLIPS, plan
-from .common import FLOAT, Integer, Number, build_needle, emit_json, library, needle_options, parse_pair, reword
+from .common import FLOAT, Integer, Number, build_needle, emit_json, needle_options, parse_pair, reword
 
 __all__ = ["register", "plan_cmd"]
 
@@ -28,14 +28,15 @@ MODELS = {"path-memory": PathMemoryModel, "nonholonomic": NonholonomicModel}
 FLAGS = {
     "flips already made": "--flip-mm", "flips": "--flip-mm values", "current_depth": "--current-depth-mm",
     "target_depth": "--target-depth-mm", "target_offset": "--target-offset-mm", "min_spacing": "--min-spacing-mm",
-    "max_flips": "--max-flips", "tip_offset": "--tip-offset-mm",
+    "max_flips": "--max-flips", "tip_offset": "--tip-offset-mm", "boundary": "--boundary-mm",
+    "plane_depth": "--probe-depth-mm", "observation": "--observe no.", "tip_load": "--tip-load-n",
 }
 
 
-def _plan(ident, **si):
-    """:func:`plan` with its errors said with the flags, lengths in mm."""
+def _said(fn):
+    """``fn()`` with a library error said with the flags, lengths in mm."""
     try:
-        return plan(ident, **si)
+        return fn()
     except LengthError as exc:
         raise click.UsageError(reword(exc.say(1e3, "mm"), FLAGS)) from None
     except ValueError as exc:
@@ -63,23 +64,30 @@ _MM = Number(unit="mm")
 @click.option("--tip-offset-mm", type=FLOAT, help="Measured tip deflection now, mm: the path is shifted through it.")
 @click.option("--model", "model_name", type=click.Choice(sorted(MODELS)), default="path-memory", show_default=True,
               help="Needle model the plan is made with (path-memory: the shaft stays in its cut; nonholonomic: constant curvature).")
+@click.option("--layers", type=click.Choice(["one", "two"]), default="one", show_default=True,
+              help="path-memory only: one foundation modulus, or two layers (k above and below a boundary depth; "
+                   "kept as one layer unless the fit is better by BIC).")
+@click.option("--boundary-mm", type=_MM, help="With --layers two: the layer boundary's tissue depth, mm (default: searched).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def plan_cmd(tip_load_n, observe, probe_depth_mm, flips_mm, current_depth_mm, target_depth_mm, target_offset_mm,
-             max_flips, min_spacing_mm, tip_offset_mm, model_name, as_json, **needle_opts):
+             max_flips, min_spacing_mm, tip_offset_mm, model_name, layers, boundary_mm, as_json, **needle_opts):
     """Flip depths that bring the tip to a target offset at a target depth (docs/steering.md)."""
     needle = build_needle(**needle_opts)
     obs = np.array([parse_pair("--observe", t, what="DEPTH_MM:OFFSET_MM, e.g. 40:0.9") for t in observe]) / 1e3
     model = MODELS[model_name](needle, flips=tuple(np.asarray(flips_mm, dtype=float) / 1e3))
     plane = None if probe_depth_mm is None else probe_depth_mm / 1e3
-    ident = library(lambda: identify_path(model, tip_load_n, obs, plane_depth=plane), {"tip_load": "--tip-load-n"})
+    ident = _identify(model, tip_load_n, obs, plane, layers, boundary_mm)
     current = float(obs[:, 0].max()) if current_depth_mm is None else current_depth_mm / 1e3
     tip = None if tip_offset_mm is None else tip_offset_mm / 1e3
-    p = _plan(ident, current_depth=current, target_depth=target_depth_mm / 1e3, target_offset=target_offset_mm / 1e3,
-              max_flips=max_flips, min_spacing=min_spacing_mm / 1e3, tip_offset=tip)
-    curvature = _curvature(model, tip_load_n, ident.k0)
+    p = _said(lambda: plan(ident, current_depth=current, target_depth=target_depth_mm / 1e3, target_offset=target_offset_mm / 1e3,
+              max_flips=max_flips, min_spacing=min_spacing_mm / 1e3, tip_offset=tip))
+    moduli = _moduli(ident)
+    curvature = _curvature(model, tip_load_n, moduli[-1][1])
     if as_json:
         emit_json({
             "model": model_name, "foundation_modulus_n_per_m2": float(f"{ident.k0:.6g}"),
+            "layers": [{"from_mm": round(top * 1e3, 4), "foundation_modulus_n_per_m2": float(f"{k:.6g}")}
+                       for top, k in moduli],
             "curvature_per_m": round(curvature, 6), "fit_converged": ident.converged,
             "made_flips_mm": [round(v * 1e3, 4) for v in p.made_flips],
             "flips_mm": [round(v * 1e3, 4) for v in p.flips],
@@ -92,7 +100,8 @@ def plan_cmd(tip_load_n, observe, probe_depth_mm, flips_mm, current_depth_mm, ta
     table = Table(title=f"Bevel flips ({model_name} model)")
     table.add_column("quantity")
     table.add_column("value", justify="right")
-    table.add_row("foundation modulus k", f"{ident.k0:.4g} N/m²")
+    for top, k in moduli:
+        table.add_row("foundation modulus k" + (f" below {top * 1e3:.1f} mm" if top > 0 else ""), f"{k:.4g} N/m²")
     table.add_row("path curvature deep in the tissue", f"{curvature:.4g} 1/m")
     if p.made_flips:
         table.add_row("flips made at", ", ".join(f"{v * 1e3:.1f}" for v in p.made_flips) + " mm")
@@ -101,6 +110,26 @@ def plan_cmd(tip_load_n, observe, probe_depth_mm, flips_mm, current_depth_mm, ta
     table.add_row("miss", f"{p.miss * 1e3:.3f} mm")
     table.add_row(f"reachable offsets (<= {p.max_flips} flip(s))", f"{p.band[0] * 1e3:.3f} … {p.band[1] * 1e3:.3f} mm")
     Console().print(table)
+
+
+def _identify(model, q, obs, plane, layers, boundary_mm):
+    """The fit of ``--layers``: :func:`identify_path`, or :func:`identify_layered_path` (boundary given or searched)."""
+    if layers == "one":
+        if boundary_mm is not None:
+            raise click.UsageError("--boundary-mm needs --layers two (got --layers one)")
+        return _said(lambda: identify_path(model, q, obs, plane_depth=plane))
+    if not isinstance(model, PathMemoryModel):
+        raise click.UsageError("--layers two needs --model path-memory (got --model nonholonomic)")
+    boundary = None if boundary_mm is None else boundary_mm / 1e3
+    return _said(lambda: identify_layered_path(model, q, obs, plane_depth=plane, boundary=boundary))
+
+
+def _moduli(ident) -> list[tuple[float, float]]:
+    """(top depth, m; foundation modulus, N/m²) of each layer of the fitted model, the first from 0."""
+    boundary = getattr(ident.model, "boundary", None)
+    if boundary is None or ident.k1_given:
+        return [(0.0, ident.k0)]
+    return list(zip((0.0, boundary), ident.model.moduli(ident.k0, ident.k1), strict=True))
 
 
 def _curvature(model, q: float, k: float) -> float:

@@ -32,7 +32,7 @@ from dataclasses import replace
 import numpy as np
 from scipy import optimize
 
-from .._checks import check_finite, check_in_range
+from .._checks import LengthError, check_finite, check_in_range
 from .identification import RESULT_METHODS, Identification, _as_pairs
 
 __all__ = ["identify_path", "identify_layered_path", "PATH_METHODS"]
@@ -147,7 +147,9 @@ def identify_layered_path(model, tip_load: float, observations, *, plane_depth: 
     single = identify_path(base, q, obs, plane_depth=plane)
     start = (math.log(single.k0), 0.0)
     if boundary is not None:
-        b = check_in_range("boundary", boundary, 0.0, model.needle.length, "m")
+        b = check_finite("boundary", boundary)
+        if not 0.0 < b <= model.needle.length:
+            raise LengthError("boundary must be in (0, {length}] {unit} (got {got})", length=model.needle.length, got=b)
         return _fit_layers(replace(model, boundary=b), q, obs, plane, start, started)
     tips = np.unique(obs[:, 0]) if plane is None else np.array([plane])
     if len(tips) < 2 * min_observations:
@@ -228,15 +230,16 @@ def _checked(model, tip_load, observations, plane_depth):
     if plane_depth is not None:
         plane = check_finite("plane_depth", plane_depth)
         if not 0.0 < plane < length:
-            raise ValueError(f"plane_depth must be in (0, {length:g}) m (got {plane_depth!r})")
-        low, what = plane - 1e-12, f"[plane_depth, {length:g}] = [{plane:g}, {length:g}]"
+            raise LengthError("plane_depth must be in (0, {length}) {unit} (got {got})", length=length, got=plane)
+        low, what = plane - 1e-12, "[plane_depth, {length}] = [{plane}, {length}]"
     else:
-        plane, low, what = None, 0.0, f"(0, {length:g}]"
+        plane, low, what = None, 0.0, "(0, {length}]"
     for j, (depth, value) in enumerate(obs):
         if not (math.isfinite(depth) and (depth >= low if plane is not None else depth > low) and depth <= length):
-            raise ValueError(f"observation {j + 1}: depth must be in {what} m (got {depth!r})")
+            raise LengthError(f"observation {j + 1}: depth must be in {what} {{unit}} (got {{got}})",
+                              length=length, plane=math.nan if plane is None else plane, got=float(depth))
         if not math.isfinite(value):
-            raise ValueError(f"observation {j + 1}: value must be finite (got {value!r})")
+            raise ValueError(f"observation {j + 1}: value must be finite (got {float(value)!r})")
     return q, obs, plane
 
 
