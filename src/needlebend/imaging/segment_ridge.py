@@ -183,14 +183,33 @@ def _coverage(u: np.ndarray, u_from: float, u_to: float, step: float) -> float:
     return float(bins.size) / n
 
 
-def _interfaces(geo: _Geometry, curve: Curve):
-    """(model, u_lo, u_hi) of the other fitted curves whose unbroken run spans the region wall to wall (step 6)."""
-    out = []
-    for other in curve.others:
-        lo, hi = geo.inside_run(other.model, 0.5 * (other.u_min + other.u_max))
-        if other.u_min - lo <= geo.wall_reach and hi - other.u_max <= geo.wall_reach:
-            out.append((other.model, other.u_min, other.u_max))
-    return tuple(out)
+def _spans(geo: _Geometry, curve: Curve) -> bool:
+    """The curve's unbroken run reaches both edges of the region (within ``wall_reach``): an interface."""
+    lo, hi = geo.inside_run(curve.model, 0.5 * (curve.u_min + curve.u_max))
+    return curve.u_min - lo <= geo.wall_reach and hi - curve.u_max <= geo.wall_reach
+
+
+def _interfaces(geo: _Geometry, curve: Curve, points, settings, resid: float, entry_uv):
+    """(model, u_lo, u_hi) of the fitted curves other than the needle that span the region (step 6).
+
+    Without a given entry they are among the sequential fit's other curves;
+    with one every fitted curve passed through it, so the points that are
+    not the needle's are searched once more, for up to two spanning curves.
+    """
+    others = [c for c in curve.others if _spans(geo, c)]
+    if entry_uv is not None:
+        u, v, w = points
+        keep = np.ones(u.size, dtype=bool)
+        keep[curve.inliers] = False  # the needle's run only: its model's other inliers may be where a wall crosses it
+        if np.count_nonzero(keep) >= settings.min_inliers:
+            try:
+                found = fit_needle(u[keep], v[keep], w[keep], geo.extent, dataclasses.replace(settings, max_curves=2), None,
+                                   geo.radius_px, judge=lambda c: float(_spans(geo, c)), residual_px=resid,
+                                   gap_px=geo.run_gap, lead_px=geo.snap)
+                others += [c for c in (found, *found.others) if c.score > 0]
+            except ValueError:  # no curve among them spans the region
+                pass
+    return tuple((c.model, c.u_min, c.u_max) for c in others)
 
 
 def _profile_tip(geo, smoothed, normals, curve, u_start, direction, sign, noise, interfaces) -> float | None:
@@ -335,10 +354,10 @@ def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, setting
                            + (" or misses the entry point" if entry_uv is not None else ""))
             continue
         if best is None or curve.score > best[0].score:
-            best = (curve, pol, u)
+            best = (curve, pol, u, (u, v, pts.evidence))
     if best is None:
         raise NoNeedle("no needle found: " + "; ".join(reasons))
-    curve, pol, u = best
+    curve, pol, u, points = best
     snr = curve.evidence / curve.inliers.size
     u_entry, direction = _entry_side(geo, curve, entry_uv)
     coverage = _coverage(u[curve.inliers], curve.u_min, curve.u_max, geo.f)
@@ -352,7 +371,7 @@ def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, setting
                        f"needs {100 * MIN_COVERAGE:g} %)")
     sign = 1.0 if pol == "bright" else -1.0
     curve = dataclasses.replace(curve, model=_recentred(np.asarray(img, dtype=np.float32), curve, axis, geo.radius_px, sign, entry_uv))
-    normals, interfaces = strengths[pol][1:], _interfaces(geo, curve)
+    normals, interfaces = strengths[pol][1:], _interfaces(geo, curve, points, settings, resid, entry_uv)
     if u_entry is None:  # the needle starts inside the region: where its profile begins, walking back from the far end
         far = curve.u_max if direction > 0 else curve.u_min
         u_entry = _profile_tip(geo, smoothed, normals, curve, far, -direction, sign, noise, interfaces)
