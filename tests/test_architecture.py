@@ -6,6 +6,7 @@ it, so ``make test`` checks it, and shows the checker does catch a broken one.
 
 from __future__ import annotations
 
+import ast
 import json
 import os
 import re
@@ -141,3 +142,31 @@ def test_version_names_the_lumped_model_kernel():
             import importlib.util
 
             assert kernel.startswith("numba") == (importlib.util.find_spec("numba") is not None)
+
+
+def _frozen_writes(text: str) -> list[int]:
+    """Lines of ``text`` (Python source) that write past a frozen dataclass: ``object.__setattr__`` / ``__delattr__``."""
+    hits = {n for n, line in enumerate(text.splitlines(), 1) if re.search(r"object\s*\.\s*__(set|del)attr__", line)}
+    for node in ast.walk(ast.parse(text)):
+        f = node.func if isinstance(node, ast.Call) else None
+        if isinstance(f, ast.Attribute) and f.attr in ("__setattr__", "__delattr__"):
+            hits.add(node.lineno)  # also super().__setattr__, type(self).__setattr__, ...
+        if isinstance(f, ast.Name) and f.id == "setattr" and node.args and isinstance(node.args[0], ast.Name) \
+                and node.args[0].id == "self":
+            hits.add(node.lineno)
+    return sorted(hits)
+
+
+def test_the_frozen_write_check_catches_each_form():
+    src = "class A:\n    def __post_init__(self):\n        object.__setattr__(self, 'x', 1)\n"
+    assert _frozen_writes(src) == [3]
+    assert _frozen_writes("def f(m):\n    super(type(m), m).__setattr__('x', 1)\n") == [2]
+    assert _frozen_writes("def f(self):\n    setattr(self, 'x', 1)\n") == [2]
+    assert _frozen_writes("x = 1\n") == []
+
+
+def test_no_frozen_dataclass_rewrites_itself():
+    """Frozen dataclasses validate in __post_init__ and never write: values are made final where they are made."""
+    found = [f"{p.relative_to(ROOT)}:{n}" for p in sorted((SRC / "needlebend").rglob("*.py"))
+             for n in _frozen_writes(p.read_text(encoding="utf-8"))]
+    assert found == [], found

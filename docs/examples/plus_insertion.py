@@ -59,7 +59,7 @@ def main() -> None:
     needle[:, :3, 3] = np.array([120.0, -40.0, 310.0]) + np.outer(DEPTHS * 1e3, u) + rng.normal(0.0, 0.02, (n, 3))
     probe = needle.copy()
     probe[:, :3, 3] += 200.0 * u  # the probe rides with the tip, a needle length ahead of the hub
-    seq = ImageSequence(
+    seq = ImageSequence.make(
         frames, spacing_m=(SPACING, SPACING), timestamps_s=np.arange(n) * 0.2,
         transforms_mm={"NeedleToReference": needle, "ProbeToReference": probe},
     )

@@ -92,6 +92,31 @@ def check_range_array(name: str, values, lo: float, hi: float, unit: str = "") -
     return arr
 
 
+def readonly(values, dtype=None) -> np.ndarray:
+    """``values`` as a read-only array view (the caller's own array stays writeable).
+
+    The one way the frozen dataclasses' factories make their array fields.
+    """
+    v = np.asarray(values, dtype=dtype).view()
+    v.setflags(write=False)
+    return v
+
+
+def check_readonly_array(name: str, value, kind: str, ndim: int, make: str) -> None:
+    """ValueError unless ``value`` is a read-only ndarray of dtype kind ``kind`` ("f", "b"; "" any) and ``ndim`` dims.
+
+    For the ``__post_init__`` of a frozen dataclass that validates and never
+    rewrites itself: the error says which factory ``make`` normalises the input.
+    """
+    if not (isinstance(value, np.ndarray) and (not kind or value.dtype.kind == kind) and value.ndim == ndim
+            and not value.flags.writeable):
+        kinds = {"": "", "f": " float", "b": " bool"}
+        got = f"a writeable {value.dtype} array" if isinstance(value, np.ndarray) and value.flags.writeable else (
+            f"{value.dtype} array of {value.ndim} dims" if isinstance(value, np.ndarray) else type(value).__name__)
+        raise ValueError(f"{name} must be a read-only {ndim}-D{kinds.get(kind, ' ' + kind)} array (got {got}); "
+                         f"build with {make}")
+
+
 def check_output_folder(name: str, path, *, force: bool = False, create: bool = True, inputs=()):
     """Return ``path`` as a :class:`~pathlib.Path` to a folder that exists, after checking it may be written into.
 

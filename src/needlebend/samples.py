@@ -93,7 +93,7 @@ def write_samples(folder, *, force: bool = False, seed: int = 1) -> SampleFiles:
     frames_path = out / SAMPLE_FILES[0]
     write_plus_metafile(
         frames_path,
-        ImageSequence(seq.frames, spacing_m=(_SPACING, _SPACING), timestamps_s=np.arange(_N_FRAMES) / 20.0),
+        ImageSequence.make(seq.frames, spacing_m=(_SPACING, _SPACING), timestamps_s=np.arange(_N_FRAMES) / 20.0),
         compress=True, overwrite=force,
     )
     image, truth = longitudinal_image(LongitudinalScene(), rng)

@@ -68,7 +68,7 @@ def us(tmp_path_factory):
     n = 10
     c = np.column_stack([0.012 + np.linspace(0, 0.0008, n), np.full(n, 0.008)])
     seq = transverse_sequence(TransverseScene(shape_px=(160, 200)), c, 0)
-    mha = write_plus_metafile(d / "us.mha", ImageSequence(seq.frames, spacing_m=(H_US, H_US), timestamps_s=np.arange(n) / 30))
+    mha = write_plus_metafile(d / "us.mha", ImageSequence.make(seq.frames, spacing_m=(H_US, H_US), timestamps_s=np.arange(n) / 30))
     pngs = []
     for i, f in enumerate(seq.frames):
         pngs.append(d / f"f{i:02d}.png")
@@ -120,7 +120,7 @@ def test_track_us_missing_frames_are_null_in_json(group, tmp_path):
     vis = np.ones(n)
     vis[4:6] = 0
     seq = transverse_sequence(TransverseScene(shape_px=(160, 200)), c, 2, visible=vis)
-    path = write_plus_metafile(tmp_path / "drop.mha", ImageSequence(seq.frames, spacing_m=(H_US, H_US)))
+    path = write_plus_metafile(tmp_path / "drop.mha", ImageSequence.make(seq.frames, spacing_m=(H_US, H_US)))
     out = json.loads(run(group, "track-us", path, "--json").output)
     assert [r["found"] for r in out["frames"]] == [True] * 4 + [False] * 2 + [True] * 2
     assert out["frames"][4]["x_mm"] is None and out["frames"][4]["y_mm"] is None
@@ -310,6 +310,6 @@ def test_track_us_roi_gives_the_same_track(group, us):
 
 
 def test_segment_spacing_from_a_plus_file(group, cam, tmp_path):
-    path = write_plus_metafile(tmp_path / "one.mha", ImageSequence(cam["img"], spacing_m=(0.2e-3, 0.2e-3)))
+    path = write_plus_metafile(tmp_path / "one.mha", ImageSequence.make(cam["img"], spacing_m=(0.2e-3, 0.2e-3)))
     out = json.loads(run(group, "segment", path, "--entry-px", "30,100", "--inserted-length-mm", "50", "--json").output)
     assert out["spacing_from"] == "file" and out["mm_per_px"] == pytest.approx(0.2)

@@ -54,7 +54,7 @@ def insertion(tmp_path_factory):
     poses = np.tile(np.eye(4), (25, 1, 1))
     poses[:, :3, :3] = rot
     poses[:, :3, 3] = np.array([50.0, -20.0, 300.0]) + np.outer(depths * 1e3, rot[:, 2])
-    path = write_plus_metafile(folder / "insertion.mha", ImageSequence(
+    path = write_plus_metafile(folder / "insertion.mha", ImageSequence.make(
         frames, spacing_m=(h, h), timestamps_s=np.arange(25) * 0.1,
         transforms_mm={"NeedleToReference": poses, "ProbeToReference": poses}))
     return path, depths, tip

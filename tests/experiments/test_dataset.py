@@ -269,7 +269,7 @@ def _sequence_dataset(root, cells, n_frames=3, meta=None):
 
     (root / "images" / "01").mkdir(parents=True, exist_ok=True)
     write_plus_metafile(root / "images" / "01" / "us_image.mha",
-                        ImageSequence(np.zeros((n_frames, 20, 24), dtype=np.uint8), spacing_m=(1e-4, 1e-4)), overwrite=True)
+                        ImageSequence.make(np.zeros((n_frames, 20, 24), dtype=np.uint8), spacing_m=(1e-4, 1e-4)), overwrite=True)
     t = _table(n=3)
     cols = {k: np.asarray(v)[:3] for k, v in t.columns.items()}
     cols["us_image"] = cells

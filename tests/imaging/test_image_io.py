@@ -37,7 +37,7 @@ def sequence() -> ImageSequence:
     n = 5
     ok = np.ones(n, dtype=bool)
     ok[3] = False
-    return ImageSequence(
+    return ImageSequence.make(
         frames=rng.integers(0, 256, (n, 24, 32), dtype=np.uint8),
         spacing_m=(0.1e-3, 0.12e-3),
         origin_m=(1.5e-3, -2.25e-3),
@@ -80,7 +80,7 @@ def test_uint16_and_float_frames_round_trip(tmp_path):
     rng = np.random.default_rng(2)
     for dtype in (np.uint16, np.int16, np.float32):
         frames = (rng.random((3, 10, 12)) * 4000).astype(dtype)
-        seq = ImageSequence(frames, spacing_m=(2e-4, 2e-4))
+        seq = ImageSequence.make(frames, spacing_m=(2e-4, 2e-4))
         back = read_sequence(write_plus_metafile(tmp_path / f"f_{np.dtype(dtype).name}.mha", seq))
         np.testing.assert_array_equal(back.frames, frames)
         assert back.frames.dtype == frames.dtype
@@ -145,7 +145,7 @@ def test_writer_never_overwrites(tmp_path, sequence):
 
 
 def test_invalid_frame_status_round_trips(tmp_path):
-    seq = ImageSequence(np.zeros((3, 4, 4), np.uint8), frame_ok=[True, False, True])
+    seq = ImageSequence.make(np.zeros((3, 4, 4), np.uint8), frame_ok=[True, False, True])
     np.testing.assert_array_equal(read_sequence(write_plus_metafile(tmp_path / "s.mha", seq)).frame_ok, [True, False, True])
 
 
@@ -275,7 +275,7 @@ def test_errors_are_one_line_and_name_the_file(tmp_path):
     iio.imwrite(tmp_path / "b.png", np.zeros((5, 4), np.uint8))
     with pytest.raises(ValueError, match="frames must have one size"):
         read_sequence([tmp_path / "a.png", tmp_path / "b.png"])
-    write_plus_metafile(tmp_path / "m.mha", ImageSequence(np.zeros((2, 4, 4), np.uint8)))
+    write_plus_metafile(tmp_path / "m.mha", ImageSequence.make(np.zeros((2, 4, 4), np.uint8)))
     with pytest.raises(ValueError, match="has 2 frames: give one multi-frame file alone"):
         read_sequence([tmp_path / "a.png", tmp_path / "m.mha"])
     with pytest.raises(ValueError, match="is a directory"):
@@ -286,13 +286,13 @@ def test_errors_are_one_line_and_name_the_file(tmp_path):
 
 def test_sequence_fields_are_checked_and_read_only():
     with pytest.raises(ValueError, match=r"spacing_m must be \(x, y\) in \(0, 0.01\] m"):
-        ImageSequence(np.zeros((1, 4, 4)), spacing_m=(0.0, 1e-4))
+        ImageSequence.make(np.zeros((1, 4, 4)), spacing_m=(0.0, 1e-4))
     with pytest.raises(ValueError, match="timestamps_s must be 2 finite values"):
-        ImageSequence(np.zeros((2, 4, 4)), timestamps_s=[0.0])
+        ImageSequence.make(np.zeros((2, 4, 4)), timestamps_s=[0.0])
     with pytest.raises(ValueError, match=r"transforms_mm\['A'\] must have shape \(1, 4, 4\)"):
-        ImageSequence(np.zeros((1, 4, 4)), transforms_mm={"A": np.eye(3)})
+        ImageSequence.make(np.zeros((1, 4, 4)), transforms_mm={"A": np.eye(3)})
     mine = np.zeros((1, 4, 4))
-    seq = ImageSequence(mine)
+    seq = ImageSequence.make(mine)
     with pytest.raises(ValueError):
         seq.frames[0, 0, 0] = 1.0
     mine[0, 0, 0] = 2.0  # the caller's array stays writeable

@@ -112,7 +112,7 @@ def test_element_data_file_is_confined_to_the_header_folder(tmp_path, kind):
 
 
 def test_element_data_file_beside_the_header_reads(tmp_path):
-    seq = ImageSequence(np.arange(40, dtype=np.uint8).reshape(2, 4, 5), spacing_m=(1e-4, 1e-4))
+    seq = ImageSequence.make(np.arange(40, dtype=np.uint8).reshape(2, 4, 5), spacing_m=(1e-4, 1e-4))
     for compress in (False, True):
         path = write_plus_metafile(tmp_path / f"ok{compress}.mhd", seq, compress=compress)
         np.testing.assert_array_equal(read_sequence(path).frames, seq.frames)

@@ -44,7 +44,7 @@ def test_depth_from_a_plus_sequence_within_0_1_mm(tmp_path, simulated_depths):
     rng = np.random.default_rng(4)
     n = len(simulated_depths)
     poses = _poses(simulated_depths, rng)
-    seq = ImageSequence(
+    seq = ImageSequence.make(
         np.zeros((n, 16, 16), np.uint8), timestamps_s=np.arange(n) * 0.1,
         transforms_mm={"NeedleToReference": poses, "ProbeToReference": np.tile(np.eye(4), (n, 1, 1))},
     )
@@ -99,7 +99,7 @@ def test_shaft_deflection_of_a_segmented_circle_matches_the_truth():
     img, truth = longitudinal_image(sc, 0)
     seg = segment(img, h, entry_px=sc.entry_px, inserted_length_m=length, polarity="dark")
     exact = (1.0 - math.cos(kappa * length)) / kappa  # lateral of a circle of curvature κ after arc length l
-    for kw in ({"direction": (1.0, 0.0)}, {}, {"axis": ReferenceAxis(np.array(sc.entry_px) * h, (1.0, 0.0))}):
+    for kw in ({"direction": (1.0, 0.0)}, {}, {"axis": ReferenceAxis.make(np.array(sc.entry_px) * h, (1.0, 0.0))}):
         sd = shaft_deflection(seg, h, **kw)
         assert sd.tip_deflection == pytest.approx(exact, abs=0.15e-3)
         s = sd.axial
@@ -142,7 +142,7 @@ def test_plus_sequence_to_tracked_csv_to_tip_load(tmp_path):
     scene = TransverseScene(shape_px=(160, 220), pixel_spacing_m=h)
     frames = transverse_sequence(scene, np.column_stack([6e-3 + tip, np.full(25, 6e-3)]), 0).frames
     poses = _poses(depths, np.random.default_rng(3), noise_mm=0.01, hub_mm=(0, 0, 0))  # a stage encoder, not an optical tracker
-    seq = read_sequence(write_plus_metafile(tmp_path / "ins.mha", ImageSequence(
+    seq = read_sequence(write_plus_metafile(tmp_path / "ins.mha", ImageSequence.make(
         frames, spacing_m=(h, h), timestamps_s=np.arange(25) * 0.1, transforms_mm={"NeedleToReference": poses})))
     tr = track(seq.frames, seq.spacing_m, 0.635e-3)
     tf = tracked_frames(seq, tr)
@@ -165,7 +165,7 @@ def test_tracked_frames_without_transforms_say_why():
     from needlebend.imaging.frames import tracked_frames
     from needlebend.imaging.transverse import Track
 
-    seq = ImageSequence(np.zeros((3, 16, 16), np.uint8))
+    seq = ImageSequence.make(np.zeros((3, 16, 16), np.uint8))
     tr = Track(x_m=np.zeros(3), y_m=np.zeros(3), x_px=np.zeros(3), y_px=np.zeros(3), found=np.ones(3, bool),
                confidence=np.ones(3), roi_px=np.zeros((3, 4), int), axis_m=np.zeros(2), pixel_spacing_m=(1e-4, 1e-4),
                origin_m=(0.0, 0.0))

@@ -74,7 +74,7 @@ def test_shapes_2d_and_3d_files_fit_the_same(tmp_path):
     assert none is None and len(obs2) == 2 and obs2.n_points == 40
     with pytest.raises(ValueError, match="has 3-D points .* the reference axis is needed"):
         read_shapes(p3)
-    obs3, planar = read_shapes(p3, axis=ReferenceAxis(entry * 1e-3, rot[:, 0]))
+    obs3, planar = read_shapes(p3, axis=ReferenceAxis.make(entry * 1e-3, rot[:, 0]))
     assert planar.out_of_plane_max < 1e-9
     r2 = fit_observations(MODEL, obs2, k1=1.5)
     r3 = fit_observations(MODEL, obs3, k1=1.5)

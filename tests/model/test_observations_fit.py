@@ -43,7 +43,7 @@ def _embed_3d(axial, lateral, rng, out_of_plane=None):
     u, n, w = rot[:, 0], rot[:, 1], rot[:, 2]
     off = np.zeros_like(axial) if out_of_plane is None else out_of_plane
     pts = entry + np.outer(axial, u) + np.outer(lateral, n) + np.outer(off, w)
-    return pts, ReferenceAxis(entry, u), n
+    return pts, ReferenceAxis.make(entry, u), n
 
 
 # ---------------------------------------------------------------------- round trips, lumped model as truth
@@ -67,7 +67,7 @@ def test_shapes_3d_random_plane_give_back_q_k0_k1(seed):
     for d in DEPTHS:
         a, v = _model_shape(d)
         shapes.append(entry + np.outer(a, rot[:, 0]) + np.outer(v, rot[:, 1]))
-    obs, planar = shape_observations(DEPTHS, shapes, ReferenceAxis(entry, rot[:, 0]))
+    obs, planar = shape_observations(DEPTHS, shapes, ReferenceAxis.make(entry, rot[:, 0]))
     assert planar.out_of_plane_max < 1e-12
     assert abs(planar.lateral_direction @ rot[:, 1]) == pytest.approx(1.0, abs=1e-9)
     r = fit_observations(MODEL, obs)
@@ -159,7 +159,7 @@ def test_simulator_shapes_2d_and_3d_fit_alike_and_predict_the_held_out_tip(simul
     rot = Rotation.random(random_state=rng).as_matrix()
     entry = rng.uniform(-0.05, 0.05, 3)
     shapes3 = [entry + np.outer(a, rot[:, 0]) + np.outer(v, rot[:, 2]) for _, a, v in fit_rows]
-    obs3, planar = shape_observations([d for d, _, _ in fit_rows], shapes3, ReferenceAxis(entry, rot[:, 0]))
+    obs3, planar = shape_observations([d for d, _, _ in fit_rows], shapes3, ReferenceAxis.make(entry, rot[:, 0]))
     r3 = fit_observations(MODEL, obs3)
     assert planar.out_of_plane_rms < 1e-12
     # the same optimum up to the solver's tolerance in a flat valley; the same prediction

@@ -101,7 +101,7 @@ def _axis(shape_path, axis_entry, axis_direction, reference_shape):
         return library(lambda: read_reference_axis(ref, entry=e)).axis
     if entry is None:
         return None
-    return library(lambda: ReferenceAxis([v * 1e-3 for v in entry], direction), {"direction": "--axis-direction"})
+    return library(lambda: ReferenceAxis.make([v * 1e-3 for v in entry], direction), {"direction": "--axis-direction"})
 
 
 def identify_observations(model, tip_load_n, k1, *, from_path, use_depth_mm, plane_depth_mm, shape_path, axis_entry,

@@ -74,7 +74,7 @@ def plan_cmd(tip_load_n, observe, probe_depth_mm, flips_mm, current_depth_mm, ta
     """Flip depths that bring the tip to a target offset at a target depth (docs/steering.md)."""
     needle = build_needle(**needle_opts)
     obs = np.array([parse_pair("--observe", t, what="DEPTH_MM:OFFSET_MM, e.g. 40:0.9") for t in observe]) / 1e3
-    model = MODELS[model_name](needle, flips=tuple(np.asarray(flips_mm, dtype=float) / 1e3))
+    model = MODELS[model_name](needle, flips=tuple(float(v) for v in np.asarray(flips_mm, dtype=float) / 1e3))
     plane = None if probe_depth_mm is None else probe_depth_mm / 1e3
     ident = _identify(model, tip_load_n, obs, plane, layers, boundary_mm)
     current = float(obs[:, 0].max()) if current_depth_mm is None else current_depth_mm / 1e3

@@ -87,7 +87,7 @@ def _point_files(folder: Path) -> list[Path]:
 def _axis(src: Path, metadata: Mapping) -> ReferenceAxis:
     block = metadata.get("axis")
     if block is not None and "direction" in block:
-        return ReferenceAxis(np.asarray(block["entry_mm"], dtype=float) * 1e-3, np.asarray(block["direction"], dtype=float))
+        return ReferenceAxis.make(np.asarray(block["entry_mm"], dtype=float) * 1e-3, np.asarray(block["direction"], dtype=float))
     ref = src / "reference.txt"
     if not ref.is_file():
         raise ValueError(f"{src}: the reference axis is needed: give metadata axis (entry_mm, direction) or a "

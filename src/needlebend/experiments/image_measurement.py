@@ -350,7 +350,7 @@ class ImageMeasurement:
         spacing = self.transverse.pixel_spacing if kind == "transverse" else self.camera.pixel_spacing
         origin = self.transverse.origin if kind == "transverse" else self.camera.origin
         transforms = np.stack([_image_to_tissue(kind, pl) for pl in planes_mm])
-        seq = ImageSequence(np.asarray(frames), spacing_m=(spacing, spacing), origin_m=origin,
+        seq = ImageSequence.make(np.asarray(frames), spacing_m=(spacing, spacing), origin_m=origin,
                             timestamps_s=np.asarray(depths) / FRAME_SPEED, transforms_mm={"ImageToTissue": transforms})
         path = context.image_dir / f"{name}.mha"
         write_plus_metafile(path, seq, compress=self.compress, overwrite=context.overwrite)

@@ -79,7 +79,7 @@ def axis_of(meta: dict, ins: dict) -> ReferenceAxis | None:
     block = ins.get("axis", meta.get("axis"))
     if block is None:
         return None
-    return ReferenceAxis(np.asarray(block["entry_mm"], dtype=float) * 1e-3, np.asarray(block["direction"], dtype=float))
+    return ReferenceAxis.make(np.asarray(block["entry_mm"], dtype=float) * 1e-3, np.asarray(block["direction"], dtype=float))
 
 
 def _columns(header: list[str]) -> tuple | None:

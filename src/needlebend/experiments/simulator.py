@@ -164,12 +164,12 @@ class Tissue:
     Parameters
     ----------
     layers : tuple of Layer
-        Sorted by ``start``; the first starts at 0 m.
+        Sorted by ``start``; the first starts at 0 m (a tuple: ``tuple(layers)``).
     transition : float
         Width, m, over which k, b, Q and P blend from one layer to the next
         (a smooth step; a physical interface is never perfectly sharp, and a
         blend keeps the discretization error smooth).
-    modulus_grid, modulus_factor : ndarray, optional
+    modulus_grid, modulus_factor : float ndarray, optional
         A multiplicative factor on k, given on increasing depths (m): trial to
         trial inhomogeneity (fat and muscle in biological tissue). Linear
         interpolation, constant beyond the ends. Default 1 everywhere.
@@ -190,28 +190,31 @@ class Tissue:
     engagement_depth: float = 3.5e-3
 
     def __post_init__(self):
-        layers = tuple(self.layers)
+        layers = self.layers
+        if not isinstance(layers, tuple):
+            raise ValueError(f"layers must be a tuple of Layer (got {type(layers).__name__}); pass tuple(layers)")
         if not layers or not all(isinstance(ly, Layer) for ly in layers):
-            raise ValueError("layers must be a non-empty sequence of Layer")
+            raise ValueError("layers must be a non-empty tuple of Layer")
         if layers[0].start != 0.0:
             raise ValueError(f"layers[0].start must be 0 m (got {layers[0].start:g})")
         starts = [ly.start for ly in layers]
         if any(b <= a for a, b in zip(starts, starts[1:])):
             raise ValueError(f"layers must start at strictly increasing depths (got {starts})")
-        object.__setattr__(self, "layers", layers)
         check_positive("transition", self.transition, "m")
         check_positive("engagement_depth", self.engagement_depth, "m")
         if (self.modulus_grid is None) != (self.modulus_factor is None):
             raise ValueError("modulus_grid and modulus_factor must be given together")
         if self.modulus_grid is not None:
-            g = np.asarray(self.modulus_grid, dtype=float)
-            f = np.asarray(self.modulus_factor, dtype=float)
+            for name in ("modulus_grid", "modulus_factor"):
+                v = getattr(self, name)
+                if not (isinstance(v, np.ndarray) and v.dtype == np.float64):
+                    raise ValueError(f"{name} must be a float ndarray (got {type(v).__name__}); "
+                                     f"pass np.asarray({name}, dtype=float)")
+            g, f = self.modulus_grid, self.modulus_factor
             if g.ndim != 1 or g.shape != f.shape or g.size < 2 or np.any(np.diff(g) <= 0):
                 raise ValueError("modulus_grid must be increasing and of the shape of modulus_factor (>= 2 values)")
             if not (np.all(np.isfinite(f)) and np.all(f > 0)):
                 raise ValueError("modulus_factor must be finite and > 0")
-            object.__setattr__(self, "modulus_grid", g)
-            object.__setattr__(self, "modulus_factor", f)
 
     @classmethod
     def homogeneous(cls, foundation_modulus, tip_load, axial_tip_force=0.0, friction=0.0, **kwargs) -> Tissue:

@@ -103,9 +103,9 @@ def shaft_deflection(
     else:
         e = np.asarray(seg.entry_m if entry is None else entry, dtype=float).reshape(2)
         if direction is not None:
-            used, source = ReferenceAxis(e, direction), "direction"
+            used, source = ReferenceAxis.make(e, direction), "direction"
         else:
-            used, source = ReferenceAxis(e, _entry_tangent(seg)), "entry tangent"
+            used, source = ReferenceAxis.make(e, _entry_tangent(seg)), "entry tangent"
     planar = to_bending_plane([pts], used, toward=toward)
     axial, lateral = planar.axial[0], planar.lateral[0]
     return ShaftDeflection(axial, lateral, pts[:, 0], pts[:, 1], float(axial[-1]), float(lateral[-1]), used, source)

@@ -133,7 +133,7 @@ def read_sequence(paths: str | Path | Sequence[str | Path]) -> ImageSequence:
         if frames and seq.shape != frames[0].shape:
             raise ValueError(f"{str(p)!r} is {seq.shape[1]}x{seq.shape[0]} px, the first image {frames[0].shape[1]}x{frames[0].shape[0]} px: frames must have one size")
         frames.append(seq.frames[0])
-    return ImageSequence(np.stack(frames), source=f"{len(paths)} images from {paths[0].parent}")
+    return ImageSequence.make(np.stack(frames), source=f"{len(paths)} images from {paths[0].parent}")
 
 
 def _read_one(path: Path) -> ImageSequence:
@@ -175,7 +175,7 @@ def _read_image(path: Path) -> ImageSequence:
             channels = len(im.getbands())
     check_size(path, 1, rows, cols, channels)
     img = iio.imread(path)
-    return ImageSequence(_to_grey(img, str(path))[None], source=str(path))
+    return ImageSequence.make(_to_grey(img, str(path))[None], source=str(path))
 
 
 def _read_tiff(path: Path) -> ImageSequence:
@@ -195,7 +195,7 @@ def _read_tiff(path: Path) -> ImageSequence:
         arr = np.stack([_to_grey(a, str(path)) for a in arr])
     if arr.ndim != 3:
         raise _unreadable(path, f"unsupported TIFF layout {arr.shape}")
-    return ImageSequence(arr, source=str(path))
+    return ImageSequence.make(arr, source=str(path))
 
 
 def _read_video(path: Path) -> ImageSequence:
@@ -216,7 +216,7 @@ def _read_video(path: Path) -> ImageSequence:
     if not frames:
         raise _unreadable(path, "no frames")
     ts = np.arange(len(frames)) / fps if fps > 0 else None
-    return ImageSequence(np.stack(frames), timestamps_s=ts, fields={"fps": f"{fps:g}"}, source=str(path))
+    return ImageSequence.make(np.stack(frames), timestamps_s=ts, fields={"fps": f"{fps:g}"}, source=str(path))
 
 
 # ------------------------------------------------------------------ DICOM
@@ -271,6 +271,6 @@ def read_dicom(path: str | Path) -> ImageSequence:
     elif "FrameTime" in ds and float(ds.FrameTime) > 0:
         ts = np.arange(arr.shape[0]) * float(ds.FrameTime) * 1e-3
     fields = {k: str(getattr(ds, k)) for k in ("Modality", "Manufacturer", "PhotometricInterpretation") if k in ds}
-    return ImageSequence(arr, spacing_m=spacing, timestamps_s=ts, fields=fields, source=str(path))
+    return ImageSequence.make(arr, spacing_m=spacing, timestamps_s=ts, fields=fields, source=str(path))
 
 

@@ -209,7 +209,7 @@ def _with_frame_fields(frames, per_frame, fields, spacing, origin, path, status_
         transforms[name], ok[name] = m, st
     frame_ok = np.array([per_frame.get(i, {}).get(status_key, "OK").upper() == "OK" for i in range(n)])
     keep = {k: v for k, v in fields.items() if k != "ElementDataFile"}
-    return ImageSequence(
+    return ImageSequence.make(
         frames,
         spacing_m=spacing,
         origin_m=origin,

@@ -57,7 +57,7 @@ class ScanRegion:
     bbox_px : (x0, y0, x1, y1)
         Bounding box, px (x1, y1 exclusive).
     mask : (rows, cols) bool array
-        The region (read-only).
+        The region (not copied: do not change it).
     """
 
     kind: str
@@ -67,9 +67,10 @@ class ScanRegion:
     def __post_init__(self):
         if self.kind not in KINDS:
             raise ValueError(f"kind must be one of {', '.join(KINDS)} (got {self.kind!r})")
-        m = np.asarray(self.mask, dtype=bool).view()
-        m.setflags(write=False)
-        object.__setattr__(self, "mask", m)
+        m = self.mask
+        if not (isinstance(m, np.ndarray) and m.dtype == bool and m.ndim == 2):
+            raise ValueError(f"mask must be a 2-D bool array (got {getattr(m, 'dtype', type(m).__name__)}); "
+                             "pass np.asarray(mask, dtype=bool)")
 
     def distance_to_border(self) -> np.ndarray:
         """Distance of every pixel inside the region to its border, px (0 outside)."""

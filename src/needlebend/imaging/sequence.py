@@ -16,6 +16,8 @@ from typing import Mapping
 
 import numpy as np
 
+from .._checks import check_readonly_array, readonly
+
 __all__ = ["ImageSequence", "MAX_FRAME_PIXELS", "MAX_SEQUENCE_BYTES", "check_size"]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".gif")
@@ -50,6 +52,10 @@ _FRAME_FIELD = re.compile(r"^Seq_Frame(\d+)_(.+)$")
 class ImageSequence:
     """Grey-level frames and what their file says about them.
 
+    Build with :meth:`make` (any array_like, a 2-D frame, plain dicts); the
+    constructor only checks values that are already final (read-only arrays,
+    tuples of floats, read-only mappings) and never rewrites them.
+
     Attributes
     ----------
     frames : (n, rows, cols) ndarray
@@ -76,55 +82,86 @@ class ImageSequence:
     spacing_m: tuple[float, float] | None = None
     origin_m: tuple[float, float] = (0.0, 0.0)
     timestamps_s: np.ndarray | None = None
-    transforms_mm: Mapping[str, np.ndarray] = field(default_factory=dict)
-    transform_ok: Mapping[str, np.ndarray] = field(default_factory=dict)
+    transforms_mm: Mapping[str, np.ndarray] = field(default_factory=lambda: MappingProxyType({}))
+    transform_ok: Mapping[str, np.ndarray] = field(default_factory=lambda: MappingProxyType({}))
     frame_ok: np.ndarray | None = None
-    fields: Mapping[str, str] = field(default_factory=dict)
+    fields: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
     source: str = ""
 
     def __post_init__(self):
-        fr = np.asarray(self.frames)
+        """Validate only (the values are final: :meth:`make` normalises them)."""
+        check_readonly_array("frames", self.frames, "", 3, _MAKE)
+        n = self.frames.shape[0]
+        if n < 1:
+            raise ValueError(f"frames must have shape (n, rows, cols) (got {self.frames.shape})")
+        if self.spacing_m is not None:
+            _check_float_pair("spacing_m", self.spacing_m)
+            if len(self.spacing_m) != 2 or not all(math.isfinite(v) and 0 < v <= 0.01 for v in self.spacing_m):
+                raise ValueError(f"spacing_m must be (x, y) in (0, 0.01] m (got {self.spacing_m!r})")
+        _check_float_pair("origin_m", self.origin_m)
+        if len(self.origin_m) != 2 or not all(math.isfinite(v) for v in self.origin_m):
+            raise ValueError(f"origin_m must be (x, y) finite (got {self.origin_m!r})")
+        if self.timestamps_s is not None:
+            ts = self.timestamps_s
+            if isinstance(ts, np.ndarray) and (ts.shape != (n,) or not np.all(np.isfinite(ts))):
+                raise ValueError(f"timestamps_s must be {n} finite values (got shape {ts.shape})")
+            check_readonly_array("timestamps_s", ts, "f", 1, _MAKE)
+        for name in ("transforms_mm", "transform_ok", "fields"):
+            if not isinstance(getattr(self, name), MappingProxyType):
+                raise ValueError(f"{name} must be a read-only mapping (got {type(getattr(self, name)).__name__}); "
+                                 f"build with {_MAKE}")
+        for name, m in self.transforms_mm.items():
+            if not isinstance(name, str) or (isinstance(m, np.ndarray) and m.shape != (n, 4, 4)):
+                raise ValueError(f"transforms_mm[{name!r}] must have shape ({n}, 4, 4) (got {np.shape(m)})")
+            check_readonly_array(f"transforms_mm[{name!r}]", m, "f", 3, _MAKE)
+        if set(self.transform_ok) != set(self.transforms_mm):
+            raise ValueError(f"transform_ok must have the keys of transforms_mm; build with {_MAKE}")
+        for name, st in self.transform_ok.items():
+            if isinstance(st, np.ndarray) and st.shape != (n,):
+                raise ValueError(f"transform_ok[{name!r}] must have shape ({n},) (got {st.shape})")
+            check_readonly_array(f"transform_ok[{name!r}]", st, "b", 1, _MAKE)
+        fo = self.frame_ok
+        if isinstance(fo, np.ndarray) and fo.shape != (n,):
+            raise ValueError(f"frame_ok must have shape ({n},) (got {fo.shape})")
+        check_readonly_array("frame_ok", fo, "b", 1, _MAKE)
+        if not all(isinstance(k, str) and isinstance(v, str) for k, v in self.fields.items()):
+            raise ValueError(f"fields must map str to str; build with {_MAKE}")
+
+    @classmethod
+    def make(cls, frames, spacing_m=None, origin_m=(0.0, 0.0), timestamps_s=None, transforms_mm=None,
+             transform_ok=None, frame_ok=None, fields=None, source: str = "") -> ImageSequence:
+        """An :class:`ImageSequence` from any array_like values (the way to build one).
+
+        Makes every array a read-only view of the stored dtype (``frames``;
+        the caller's arrays stay writeable) or of float / bool, one 2-D frame
+        a sequence of one, the pairs tuples of floats, the mappings read-only;
+        a transform without ``transform_ok`` is OK where it is finite, and
+        ``frame_ok`` defaults to all True. The constructor then checks shapes
+        and ranges.
+        """
+        fr = np.asarray(frames)
         if fr.ndim == 2:
             fr = fr[None]
         if fr.ndim != 3 or fr.shape[0] < 1:
             raise ValueError(f"frames must have shape (n, rows, cols) (got {fr.shape})")
-        fr = _readonly(fr)
-        object.__setattr__(self, "frames", fr)
         n = fr.shape[0]
-        if self.spacing_m is not None:
-            sp = tuple(float(v) for v in self.spacing_m)
-            if len(sp) != 2 or not all(math.isfinite(v) and 0 < v <= 0.01 for v in sp):
-                raise ValueError(f"spacing_m must be (x, y) in (0, 0.01] m (got {self.spacing_m!r})")
-            object.__setattr__(self, "spacing_m", sp)
-        org = tuple(float(v) for v in self.origin_m)
-        if len(org) != 2 or not all(math.isfinite(v) for v in org):
-            raise ValueError(f"origin_m must be (x, y) finite (got {self.origin_m!r})")
-        object.__setattr__(self, "origin_m", org)
-        if self.timestamps_s is not None:
-            ts = np.asarray(self.timestamps_s, dtype=float)
-            if ts.shape != (n,) or not np.all(np.isfinite(ts)):
-                raise ValueError(f"timestamps_s must be {n} finite values (got shape {ts.shape})")
-            object.__setattr__(self, "timestamps_s", _readonly(ts))
-        tr = {}
-        for name, m in self.transforms_mm.items():
-            m = np.asarray(m, dtype=float)
-            if m.shape != (n, 4, 4):
-                raise ValueError(f"transforms_mm[{name!r}] must have shape ({n}, 4, 4) (got {m.shape})")
-            tr[str(name)] = _readonly(m)
-        object.__setattr__(self, "transforms_mm", MappingProxyType(tr))
+        tr = {str(k): readonly(m, float) for k, m in (transforms_mm or {}).items()}
+        given = transform_ok or {}
         ok = {}
-        for name in tr:
-            st = self.transform_ok.get(name)
-            st = np.all(np.isfinite(tr[name]), axis=(1, 2)) if st is None else np.asarray(st, dtype=bool)
-            if st.shape != (n,):
-                raise ValueError(f"transform_ok[{name!r}] must have shape ({n},) (got {st.shape})")
-            ok[name] = _readonly(st)
-        object.__setattr__(self, "transform_ok", MappingProxyType(ok))
-        fo = np.ones(n, dtype=bool) if self.frame_ok is None else np.asarray(self.frame_ok, dtype=bool)
-        if fo.shape != (n,):
-            raise ValueError(f"frame_ok must have shape ({n},) (got {fo.shape})")
-        object.__setattr__(self, "frame_ok", _readonly(fo))
-        object.__setattr__(self, "fields", MappingProxyType({str(k): str(v) for k, v in self.fields.items()}))
+        for name, m in tr.items():
+            st = given.get(name)
+            ok[name] = readonly(np.all(np.isfinite(m), axis=(1, 2)) if st is None and m.ndim == 3 else st, bool)
+        return cls(
+            readonly(fr),
+            None if spacing_m is None else _float_pair("spacing_m", spacing_m),
+            _float_pair("origin_m", origin_m),
+            None if timestamps_s is None else readonly(timestamps_s, float),
+            MappingProxyType(tr),
+            MappingProxyType(ok),
+            readonly(np.ones(n, dtype=bool) if frame_ok is None else frame_ok, bool),
+            MappingProxyType({str(k): str(v) for k, v in (fields or {}).items()}),
+            source,
+        )
 
     @property
     def n_frames(self) -> int:
@@ -136,11 +173,20 @@ class ImageSequence:
         return int(self.frames.shape[1]), int(self.frames.shape[2])
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
-    """A read-only view (the caller's own array stays writeable)."""
-    v = np.asarray(a).view()
-    v.setflags(write=False)
-    return v
+_MAKE = "ImageSequence.make(frames, ...)"
+
+
+def _float_pair(name: str, values) -> tuple:
+    """``values`` as a tuple of floats; ValueError unless numbers."""
+    try:
+        return tuple(float(v) for v in values)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be (x, y) numbers (got {values!r})") from None
+
+
+def _check_float_pair(name: str, values) -> None:
+    if not (isinstance(values, tuple) and all(isinstance(v, float) for v in values)):
+        raise ValueError(f"{name} must be a tuple of floats, (x, y) m (got {values!r}); build with {_MAKE}")
 
 
 # ------------------------------------------------------------------ helpers

@@ -160,7 +160,7 @@ class Recorder:
         sx = float(np.linalg.norm(matrix_mm[:3, 0])) * 1e-3
         sy = float(np.linalg.norm(matrix_mm[:3, 1])) * 1e-3
         spacing = (sx, sy) if 0 < sx <= 0.01 and 0 < sy <= 0.01 else None
-        seq = ImageSequence(
+        seq = ImageSequence.make(
             frames=np.asarray(frame)[None],
             spacing_m=spacing,
             timestamps_s=np.array([igtl_ts]),

@@ -153,7 +153,7 @@ class SteeringPlan:
             self.reason = "target depth reached"
             return
         try:
-            model = PathMemoryModel(self.needle, flips=tuple(f for f in flips_made if f <= depth + 1e-9))
+            model = PathMemoryModel(self.needle, flips=tuple(float(f) for f in flips_made if f <= depth + 1e-9))
             fit = identify_path(model, self.tip_load, observations, plane_depth=plane_depth)
             self.result = plan(fit, current_depth=depth, target_depth=self.target_depth,
                                target_offset=self.target_offset, min_spacing=self.min_spacing)

@@ -13,7 +13,7 @@ import numpy as np
 
 from .._checks import check_in_range, check_positive, check_range_array
 
-__all__ = ["check_flips", "flip_signs", "steady_curvature", "boundary_layer_length"]
+__all__ = ["check_flips", "check_model_flips", "check_duty_cycle", "flip_signs", "steady_curvature", "boundary_layer_length"]
 
 _MAX_STEPS = 200_000
 
@@ -62,13 +62,29 @@ def flip_signs(edges, flips) -> np.ndarray:
     return np.concatenate([[1.0], side])
 
 
-def check_bevel(model) -> None:
-    """Validate the fields every path model has: engagement_depth, flips, duty_cycle (frozen dataclass)."""
-    check_positive("engagement_depth", model.engagement_depth, "m")
-    object.__setattr__(model, "flips", check_flips(model.flips, model.needle.length))
-    duty = check_in_range("duty_cycle", model.duty_cycle, 0.0, 1.0, closed_low=True)
+def check_model_flips(flips, length: float) -> None:
+    """ValueError unless ``flips`` (a path model's field) is a tuple of floats, valid for :func:`check_flips`.
+
+    The models only validate; :func:`check_flips` makes such a tuple from any sequence.
+    """
+    if not (isinstance(flips, tuple) and all(isinstance(v, float) for v in flips)):
+        raise ValueError(f"flips must be a tuple of floats, insertion depths in m (got {flips!r}); "
+                         "pass tuple(float(v) for v in flips)")
+    check_flips(flips, length)
+
+
+def check_duty_cycle(duty_cycle) -> None:
+    """ValueError unless ``duty_cycle`` is in [0, 1)."""
+    duty = check_in_range("duty_cycle", duty_cycle, 0.0, 1.0, closed_low=True)
     if duty >= 1.0:
-        raise ValueError(f"duty_cycle must be in [0, 1) (got {model.duty_cycle!r})")
+        raise ValueError(f"duty_cycle must be in [0, 1) (got {duty_cycle!r})")
+
+
+def check_bevel(model) -> None:
+    """Validate the fields every path model with a load ramp has: engagement_depth, flips, duty_cycle (never writes)."""
+    check_positive("engagement_depth", model.engagement_depth, "m")
+    check_model_flips(model.flips, model.needle.length)
+    check_duty_cycle(model.duty_cycle)
 
 
 def grid(model, depth: float) -> np.ndarray:

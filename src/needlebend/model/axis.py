@@ -94,7 +94,7 @@ def fit_axis(points, *, entry=None) -> AxisFit:
         if e0.shape != (p.shape[1],) or not np.all(np.isfinite(e0)):
             raise ValueError(f"entry must be {p.shape[1]} finite coordinates (got {entry!r})")
     e = centre + float((e0 - centre) @ u) * u
-    return AxisFit(ReferenceAxis(e, u), float(np.sqrt(np.mean(dist**2))), float(dist.max()), float(np.ptp(a)))
+    return AxisFit(ReferenceAxis.make(e, u), float(np.sqrt(np.mean(dist**2))), float(dist.max()), float(np.ptp(a)))
 
 
 def rotate_frame(axial, lateral, tilt: float) -> tuple[np.ndarray, np.ndarray]:

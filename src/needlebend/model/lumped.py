@@ -133,8 +133,9 @@ class LumpedModel:
     needle: Needle
     n_links: int = 50
     scheme: str = "hencky"
-    _s: np.ndarray = field(init=False, repr=False, compare=False)
-    _cache: dict = field(init=False, repr=False, compare=False)  # s_k^k1 per k1, evaluators per (depth, k1)
+    # A memo of derived values (s_k^k1 per k1, evaluators per (depth, k1), ...): a new dict for each instance
+    # (dataclasses.replace and unpickling make their own), left out of ==, hash and repr.
+    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         lo, hi = N_LINKS_RANGE
@@ -142,14 +143,17 @@ class LumpedModel:
             raise ValueError(f"n_links must be an integer in [{lo}, {hi}] (got {self.n_links!r})")
         if self.scheme not in SCHEMES:
             raise ValueError(f"scheme must be one of {list(SCHEMES)} (got {self.scheme!r})")
-        object.__setattr__(self, "_s", self.link_length * np.arange(1, self.n_links + 1))
-        object.__setattr__(self, "_cache", {})
 
     # ------------------------------------------------------------------ geometry
     @property
     def link_length(self) -> float:
         """Link length ℓ = L/n, m."""
         return self.needle.length / self.n_links
+
+    @property
+    def _s(self) -> np.ndarray:
+        """s_k = kℓ, m (k = 1 … n), made afresh (~1 µs): needed only where a memo of :attr:`_cache` is made."""
+        return self.link_length * np.arange(1, self.n_links + 1)
 
     @property
     def joint_stiffness(self) -> float:
@@ -162,7 +166,7 @@ class LumpedModel:
     @property
     def joint_arc_from_tip(self) -> np.ndarray:
         """Arc length s_k = kℓ from each joint to the tip, m (k = 1 … n)."""
-        return self._s.copy()
+        return self._s
 
     def tissue_stiffness(self, k0: float, k1: float) -> np.ndarray:
         """Tissue joint stiffness T_k = k0·s_k^k1, N·m/rad (eq. 11), k = 1 … n.

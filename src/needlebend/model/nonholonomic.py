@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._checks import check_in_range, check_nonnegative, check_range_array
-from ._bevel import DepthEvaluator, check_flips, grid, steady_curvature
+from ._bevel import DepthEvaluator, check_duty_cycle, check_model_flips, grid, steady_curvature
 from .needle import Needle
 
 __all__ = ["NonholonomicModel"]
@@ -48,7 +48,8 @@ class NonholonomicModel:
     step : float
         Grid spacing of :meth:`path`, m (the path itself is exact at any depth).
     flips : tuple of float
-        Insertion depths of 180° bevel rotations, m, strictly increasing.
+        Insertion depths of 180° bevel rotations, m, strictly increasing (a
+        tuple of floats: ``tuple(float(v) for v in flips)``).
     duty_cycle : float
         Fraction of the insertion spent spinning, in [0, 1): scales κ by 1 − duty.
 
@@ -66,10 +67,8 @@ class NonholonomicModel:
 
     def __post_init__(self):
         check_in_range("step", self.step, 0.0, self.needle.length / 4.0, "m")
-        object.__setattr__(self, "flips", check_flips(self.flips, self.needle.length))
-        duty = check_in_range("duty_cycle", self.duty_cycle, 0.0, 1.0, closed_low=True)
-        if duty >= 1.0:
-            raise ValueError(f"duty_cycle must be in [0, 1) (got {self.duty_cycle!r})")
+        check_model_flips(self.flips, self.needle.length)
+        check_duty_cycle(self.duty_cycle)
 
     @property
     def joint_stiffness(self) -> float:

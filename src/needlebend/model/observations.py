@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._checks import check_nonnegative, check_positive
+from .._checks import check_nonnegative, check_positive, check_readonly_array, readonly
 
 __all__ = ["ReferenceAxis", "Observation", "ObservationSet", "KINDS", "tracked_observations", "check_depths_forward"]
 
@@ -54,32 +54,44 @@ AXIAL_TOLERANCE = 1e-3
 class ReferenceAxis:
     """The unbent insertion axis: an entry point and a unit direction, in the lab's frame.
 
+    Build with :meth:`make`, which takes any array_like and any non-zero
+    direction; the constructor only checks (read-only float arrays, a unit
+    direction).
+
     Parameters
     ----------
-    entry : array_like, shape (2,) or (3,)
+    entry : ndarray, shape (2,) or (3,)
         Where the needle enters the tissue, m (image or tracker coordinates).
-    direction : array_like, same shape
-        Insertion direction (normalised here), pointing into the tissue.
+    direction : ndarray, same shape
+        Unit insertion direction, pointing into the tissue.
     """
 
     entry: np.ndarray
     direction: np.ndarray
 
     def __post_init__(self):
-        e = np.asarray(self.entry, dtype=float).reshape(-1)
-        u = np.asarray(self.direction, dtype=float).reshape(-1)
+        check_readonly_array("entry", self.entry, "f", 1, "ReferenceAxis.make(entry, direction)")
+        check_readonly_array("direction", self.direction, "f", 1, "ReferenceAxis.make(entry, direction)")
+        e, u = self.entry, self.direction
         if e.size not in (2, 3) or u.shape != e.shape:
             raise ValueError(f"entry and direction must both have 2 or 3 coordinates (got {e.size} and {u.size})")
         if not (np.all(np.isfinite(e)) and np.all(np.isfinite(u))):
             raise ValueError("entry and direction must be finite")
-        norm = float(np.linalg.norm(u))
-        if norm == 0.0:
-            raise ValueError("direction must be a non-zero vector")
-        e.setflags(write=False)
-        u = u / norm
-        u.setflags(write=False)
-        object.__setattr__(self, "entry", e)
-        object.__setattr__(self, "direction", u)
+        if abs(float(np.linalg.norm(u)) - 1.0) > 1e-12:
+            raise ValueError("direction must be a unit vector; build with ReferenceAxis.make(entry, direction), "
+                             "which normalises it")
+
+    @classmethod
+    def make(cls, entry, direction) -> ReferenceAxis:
+        """The axis through ``entry`` along ``direction`` (any non-zero length; normalised here), read-only arrays."""
+        e = np.asarray(entry, dtype=float).reshape(-1)
+        u = np.asarray(direction, dtype=float).reshape(-1)
+        if u.shape == e.shape and np.all(np.isfinite(u)):
+            norm = float(np.linalg.norm(u))
+            if norm == 0.0:
+                raise ValueError("direction must be a non-zero vector")
+            u = u / norm
+        return cls(readonly(e), readonly(u))
 
     @property
     def dim(self) -> int:
@@ -136,8 +148,13 @@ class Observation:
         if self.kind not in KINDS:
             raise ValueError(f"kind must be one of {list(KINDS)} (got {self.kind!r})")
         d = check_positive("depth", self.depth, "m")
-        a = np.array(self.axial, dtype=float).reshape(-1)
-        v = np.array(self.lateral, dtype=float).reshape(-1)
+        if not isinstance(self.depth, float):
+            raise ValueError(f"depth must be a float, m (got {type(self.depth).__name__}); build with "
+                             "Observation.tip, .at_plane or .shape")
+        make = "Observation.tip, .at_plane or .shape"
+        check_readonly_array("axial", self.axial, "f", 1, make)
+        check_readonly_array("lateral", self.lateral, "f", 1, make)
+        a, v = self.axial, self.lateral
         if a.shape != v.shape:
             raise ValueError(f"axial and lateral must have the same length (got {a.size} and {v.size})")
         need = MIN_SHAPE_POINTS if self.kind == "shape" else 1
@@ -148,21 +165,29 @@ class Observation:
         if not (np.all(np.isfinite(a)) and np.all(np.isfinite(v))):
             bad = int(np.flatnonzero(~(np.isfinite(a) & np.isfinite(v)))[0])
             raise ValueError(f"{self.kind} points must be finite (point {bad + 1} at depth {d * 1e3:g} mm is not)")
+        if np.any(np.diff(a) < 0):
+            raise ValueError(f"axial must be in increasing order; build with {make}, which sorts the points")
         if self.sd is not None:
-            object.__setattr__(self, "sd", check_positive("sd", self.sd, "m"))
-        order = np.argsort(a, kind="stable")
-        a, v = a[order], v[order]
-        a.setflags(write=False)
-        v.setflags(write=False)
-        object.__setattr__(self, "depth", d)
-        object.__setattr__(self, "axial", a)
-        object.__setattr__(self, "lateral", v)
+            check_positive("sd", self.sd, "m")
+            if not isinstance(self.sd, float):
+                raise ValueError(f"sd must be a float or None, m (got {type(self.sd).__name__}); build with {make}")
+
+    @classmethod
+    def _make(cls, kind: str, depth, axial, lateral, sd) -> Observation:
+        """Normalise (float depth and SD, read-only float arrays sorted by axial) and construct."""
+        d = check_positive("depth", depth, "m")
+        a = np.array(axial, dtype=float).reshape(-1)
+        v = np.array(lateral, dtype=float).reshape(-1)
+        if a.shape == v.shape:
+            order = np.argsort(a, kind="stable")
+            a, v = a[order], v[order]
+        return cls(kind, d, readonly(a), readonly(v), None if sd is None else check_positive("sd", sd, "m"))
 
     # ------------------------------------------------------------ constructors
     @classmethod
     def tip(cls, depth: float, deflection: float, sd: float | None = None) -> Observation:
         """The tip's lateral position ``deflection`` (m) at insertion depth ``depth`` (m)."""
-        return cls("tip", depth, [depth], [deflection], sd)
+        return cls._make("tip", depth, [depth], [deflection], sd)
 
     @classmethod
     def at_plane(cls, depth: float, plane_depth: float, offset: float, sd: float | None = None) -> Observation:
@@ -173,12 +198,12 @@ class Observation:
                 f"plane_depth must be <= the insertion depth {float(depth) * 1e3:g} mm: the tip must have reached "
                 f"the plane (got {z * 1e3:g} mm)"
             )
-        return cls("plane", depth, [z], [offset], sd)
+        return cls._make("plane", depth, [z], [offset], sd)
 
     @classmethod
     def shape(cls, depth: float, axial, lateral, sd: float | None = None) -> Observation:
         """Shaft points (``axial``, ``lateral``), m, at insertion depth ``depth`` (m); at least 3."""
-        return cls("shape", depth, axial, lateral, sd)
+        return cls._make("shape", depth, axial, lateral, sd)
 
     @property
     def n_points(self) -> int:
@@ -225,7 +250,9 @@ class ObservationSet:
     source: str = ""
 
     def __post_init__(self):
-        obs = tuple(self.observations)
+        obs = self.observations
+        if not isinstance(obs, tuple):
+            raise ValueError(f"observations must be a tuple of Observation (got {type(obs).__name__}); pass tuple(...)")
         if not obs:
             raise ValueError("observations must hold at least one observation")
         for o in obs:
@@ -236,7 +263,6 @@ class ObservationSet:
             raise ValueError("sd must be given for every observation or for none (weights need every SD)")
         if self.axis is not None and not isinstance(self.axis, ReferenceAxis):
             raise ValueError(f"axis must be a ReferenceAxis (got {type(self.axis).__name__})")
-        object.__setattr__(self, "observations", obs)
 
     def __len__(self) -> int:
         return len(self.observations)

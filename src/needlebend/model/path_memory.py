@@ -89,7 +89,8 @@ class PathMemoryModel:
         Depth over which the tip load builds up after contact, m, > 0 (as the
         simulator's :class:`~needlebend.experiments.simulator.Tissue`).
     flips : tuple of float
-        Insertion depths of 180° bevel rotations, m, strictly increasing.
+        Insertion depths of 180° bevel rotations, m, strictly increasing (a
+        tuple of floats: ``tuple(float(v) for v in flips)``).
     duty_cycle : float
         Fraction of the insertion spent spinning, in [0, 1): scales Q by 1 − duty.
     boundary : float, optional
@@ -121,7 +122,7 @@ class PathMemoryModel:
         check_in_range("window", self.window, 3.0, 50.0, closed_low=True)
         check_bevel(self)
         if self.boundary is not None:
-            object.__setattr__(self, "boundary", check_in_range("boundary", self.boundary, 0.0, self.needle.length, "m"))
+            check_in_range("boundary", self.boundary, 0.0, self.needle.length, "m")
 
     def moduli(self, k0: float, k1: float = 0.0) -> tuple:
         """Foundation moduli of the layers, N/m²: (k0,), or with a boundary (k0, k0·e^{k1})."""

@@ -53,6 +53,7 @@ import numpy as np
 from scipy import optimize
 
 from .._checks import LengthError, check_finite, check_nonnegative
+from ._bevel import check_flips
 
 __all__ = ["Plan", "plan", "predicted_path"]
 
@@ -326,6 +327,7 @@ def _straightest(prob: _Problem, goal: float, max_flips: int, spacing: float, on
 
 def predicted_path(identification, flips, depths) -> np.ndarray:
     """Tip deflection (m) at ``depths`` (m) of the identified path model with the bevel flipped at ``flips`` (m)."""
-    model = replace(identification.model, flips=tuple(identification.model.flips) + tuple(flips))
+    base = identification.model
+    model = replace(base, flips=check_flips(tuple(base.flips) + tuple(np.atleast_1d(flips)), base.needle.length))
     k1 = 0.0 if identification.k1_given else identification.k1
     return model.tip_deflection(depths, identification.tip_load, identification.k0, k1)
