@@ -72,6 +72,8 @@ __all__ = ["FASCIA_BELOW", "FRAME_SPEED", "CameraView", "ImageJob", "ImageMeasur
 FRAME_SPEED = 0.005
 #: Lateral distance of the fascia drawn below the needle in biological tissue, m.
 FASCIA_BELOW = 3.0e-3
+#: numpy time of ``segment`` on one camera frame (96 x 760 px), s: sizes the stream told to the kernels' tally.
+CAMERA_SEGMENT_S = 8e-3
 
 
 def frame_reference(path: str, index: int) -> str:
@@ -384,6 +386,7 @@ class ImageMeasurement:
 
     def _camera(self, insertion, rng, context):
         """Render, write and segment the camera sequence; (deflection column mm, image column)."""
+        from ..imaging import segment_kernel
         from ..imaging.longitudinal import SegmentSettings, segment
         from ..imaging.synthetic import Line, LongitudinalScene, longitudinal_image
 
@@ -397,6 +400,10 @@ class ImageMeasurement:
             col = cv.entry_px[0] - cv.wall_before / h
             lines = (Line(col, 0.0, col, cv.shape_px[0] - 1.0, 4.0, 1.0),)
         settings = SegmentSettings(needle_radius_m=nd.outer_radius)
+        # the insertion's frames are a stream of known size: tell the compiled kernels' tally its numpy work
+        # up front, so that a process loads them (~0.25 s) from its second insertion on, where they pay
+        # (~2 ms a frame); counted only frame by frame, a worker of a 10-insertion run would never get there
+        segment_kernel.compiled(idx.size, CAMERA_SEGMENT_S)
         frames, defl = [], np.full(n, np.nan)
         for j in idx:
             d = float(insertion.depth[j])

@@ -71,6 +71,44 @@ def _ncc(a: np.ndarray | None, b: np.ndarray | None) -> float:
     return float(np.sum(a * b) / den) if den > 0 else 0.0
 
 
+def _local_maxima(img: np.ndarray, min_distance: int, threshold: float, num_peaks: int) -> np.ndarray:
+    """(k, 2) row, column of the brightest local maxima of ``img``, at least ``min_distance`` apart.
+
+    What :func:`skimage.feature.peak_local_max` returns with these arguments
+    and ``exclude_border=False``, without its KD-tree: pixels equal to the
+    maximum over their (2 ``min_distance`` + 1)² box (edges repeated) and
+    above ``threshold``, brightest first (ties in raster order), each kept
+    unless a brighter kept one lies within Chebyshev distance
+    < ``min_distance``, at most ``num_peaks`` of them. The windows hold a few
+    dozen maxima, so the greedy spacing is a loop over the kept ones
+    (tests/imaging/test_echoes.py compares with scikit-image).
+    """
+    if img.size == 1:  # a single pixel is a peak above the threshold
+        peak = img > threshold
+    else:
+        peak = img == ndi.maximum_filter(img, size=2 * min_distance + 1, mode="nearest")
+        if peak.all():  # a flat image has no peak
+            return np.empty((0, 2), dtype=np.intp)
+        peak &= img > threshold
+    rows, cols = np.nonzero(peak)
+    order = np.argsort(-img[rows, cols], kind="stable")
+    rows, cols = rows[order], cols[order]
+    if min_distance <= 1:
+        keep = np.arange(min(rows.size, num_peaks))
+    else:
+        rejected = np.zeros(rows.size, dtype=bool)
+        kept = []
+        for i in range(rows.size):
+            if rejected[i]:
+                continue
+            kept.append(i)
+            if len(kept) >= num_peaks:
+                break
+            rejected |= np.maximum(np.abs(rows - rows[i]), np.abs(cols - cols[i])) < min_distance
+        keep = np.asarray(kept, dtype=np.intp)
+    return np.column_stack([rows[keep], cols[keep]])
+
+
 def _candidates(frame, window, r_px, settings, box, max_candidates: int = 8) -> list[_Candidate]:
     """The paper's stretch and threshold in the window, then one candidate per bright echo.
 
@@ -85,73 +123,90 @@ def _candidates(frame, window, r_px, settings, box, max_candidates: int = 8) -> 
     through three samples); the lateral position is the centroid of the
     candidate pixels (stretched value >= threshold) in the echo's rows within
     one radius -- the paper's average, restricted to one echo.
-    """
-    from skimage.feature import peak_local_max
 
+    (Written for small windows: one percentile call for the stretch and the
+    spread, the local maxima without a KD-tree, the profiles' climbs on
+    Python floats; the same numbers as the plain numpy/scikit-image version
+    kept in tests/imaging/test_echoes.py.)
+    """
     c0, r0, c1, r1 = window
     roi = frame[r0:r1, c0:c1].astype(np.float32)
     if roi.shape[0] < 3 or roi.shape[1] < 3:
         return []
-    q25, med, q75 = np.percentile(roi, [25, 50, 75])
+    sat = settings.saturate
+    lo, hi, q25, med, q75 = np.percentile(roi, [100 * sat, 100 * (1 - sat), 25, 50, 75])
     spread = max(float(q75 - q25), 1e-6 * max(float(np.abs(roi).max()), 1.0), 1e-12)
-    s = _stretch(roi, settings.saturate)
+    s = _stretched(roi, lo, hi)
     box_w = max(1, int(round(0.6 * r_px[0])))
     box_h = max(1, int(round(0.25 * r_px[1])))
-    sm = ndi.uniform_filter(s, (2 * box_h + 1, 2 * box_w + 1), mode="nearest")
+    echo_box = (2 * box_h + 1, 2 * box_w + 1)
+    sm = ndi.uniform_filter(s, echo_box, mode="nearest")
     # maxima of the smoothed window, kept where the echo box holds candidate pixels (>= threshold)
-    peaks = peak_local_max(
-        sm,
-        min_distance=max(1, int(round(0.5 * min(r_px)))),
-        threshold_abs=0.5 * settings.threshold,
-        num_peaks=3 * max_candidates,
-        exclude_border=False,
-    )
+    thr = settings.threshold
+    peaks = _local_maxima(sm, max(1, int(round(0.5 * min(r_px)))), 0.5 * thr, 3 * max_candidates)
     if len(peaks) == 0:
         return []
-    smax = ndi.maximum_filter(s, (2 * box_h + 1, 2 * box_w + 1), mode="nearest")
-    peaks = peaks[smax[peaks[:, 0], peaks[:, 1]] >= settings.threshold][:max_candidates]
+    smax = ndi.maximum_filter(s, echo_box, mode="nearest")
+    peaks = peaks[smax[peaks[:, 0], peaks[:, 1]] >= thr][:max_candidates]
     if len(peaks) == 0:
         return []
-    rm = ndi.uniform_filter(roi, (2 * box_h + 1, 2 * box_w + 1), mode="nearest")
-    half_col = max(1, int(round(0.2 * r_px[0])))
-    half_lat = max(1, int(round(r_px[0])))
-    band = max(1.5, 0.25 * r_px[1])
-    search = max(2, int(round(0.3 * r_px[1])))
-    n_rows, n_cols = roi.shape
+    rm = ndi.uniform_filter(roi, echo_box, mode="nearest")
+    geometry = (max(1, int(round(0.2 * r_px[0]))), max(1, int(round(r_px[0]))), max(1.5, 0.25 * r_px[1]),
+                max(2, int(round(0.3 * r_px[1]))))
     out = []
-    for py, px in peaks:
-        ca, cb = max(px - half_col, 0), min(px + half_col + 1, n_cols)
-        ra, rb = max(py - search, 0), min(py + search + 1, n_rows)
-        profile = roi[:, ca:cb].mean(axis=1)
-        bright = s[:, ca:cb].mean(axis=1) >= settings.threshold
-        # climb the bright run above this echo to its top, then take the first maximum below that
-        # top: the needle's surface, not a reverberation further down the tail
-        i = ra + int(np.argmax(profile[ra:rb]))
-        top = i
-        while top > 0 and bright[top - 1]:
-            top -= 1
-        i = top
-        while i + 1 < n_rows and profile[i + 1] >= profile[i]:
-            i += 1
-        flat = i
-        while flat > top and profile[flat - 1] == profile[i]:
-            flat -= 1
-        y_peak = float(i)
-        if flat < i:
-            # a saturated (flat) top: its upper part is the surface echo, the rest is tail
-            y_peak = flat + 0.5 * min(i - flat, 2)
-        elif 0 < i < n_rows - 1:
-            a, b, c = float(profile[i - 1]), float(profile[i]), float(profile[i + 1])
-            den = a - 2 * b + c
-            if den < 0:
-                y_peak = i + 0.5 * (a - c) / den
-        ya, yb = max(int(math.floor(y_peak - band)), 0), min(int(math.ceil(y_peak + band)) + 1, n_rows)
-        xa, xb = max(px - half_lat, 0), min(px + half_lat + 1, n_cols)
-        patch = s[ya:yb, xa:xb]
-        wts = np.where(patch >= settings.threshold, patch - settings.threshold + 1e-3, 0.0)
-        tot = float(wts.sum())
-        x_local = float(np.sum(wts.sum(axis=0) * np.arange(xa, xb)) / tot) if tot > 0 else float(px)
+    for py, px in peaks.tolist():
+        x_local, y_peak = _echo_position(roi, s, py, px, thr, geometry)
         contrast = (float(rm[py, px]) - float(med)) / spread
         x, y = c0 + x_local, r0 + y_peak
         out.append(_Candidate(x, y, contrast, _tail(frame, x, y, r_px, med, spread), _patch(frame, x, y, box)))
     return out
+
+
+def _stretched(roi: np.ndarray, lo, hi) -> np.ndarray:
+    """:func:`_stretch` with its percentiles given: the same float32 operations as scikit-image's rescale."""
+    if hi <= lo:
+        return np.zeros(roi.shape, dtype=np.float32)
+    lo, hi = float(lo), float(hi)
+    s = np.clip(roi, lo, hi)
+    s -= lo
+    s /= hi - lo
+    return s
+
+
+def _echo_position(roi, s, py: int, px: int, thr: float, geometry) -> tuple[float, float]:
+    """(lateral centroid, depth) of the echo at local maximum (py, px) of the window, px in the window."""
+    half_col, half_lat, band, search = geometry
+    n_rows, n_cols = roi.shape
+    ca, cb = max(px - half_col, 0), min(px + half_col + 1, n_cols)
+    ra, rb = max(py - search, 0), min(py + search + 1, n_rows)
+    column = roi[:, ca:cb].mean(axis=1)
+    bright = (s[:, ca:cb].mean(axis=1) >= thr).tolist()
+    # climb the bright run above this echo to its top, then take the first maximum below that
+    # top: the needle's surface, not a reverberation further down the tail
+    i = ra + int(np.argmax(column[ra:rb]))
+    profile = column.tolist()  # Python floats: the same comparisons and parabola, no numpy scalars
+    top = i
+    while top > 0 and bright[top - 1]:
+        top -= 1
+    i = top
+    while i + 1 < n_rows and profile[i + 1] >= profile[i]:
+        i += 1
+    flat = i
+    while flat > top and profile[flat - 1] == profile[i]:
+        flat -= 1
+    y_peak = float(i)
+    if flat < i:
+        # a saturated (flat) top: its upper part is the surface echo, the rest is tail
+        y_peak = flat + 0.5 * min(i - flat, 2)
+    elif 0 < i < n_rows - 1:
+        a, b, c = profile[i - 1], profile[i], profile[i + 1]
+        den = a - 2 * b + c
+        if den < 0:
+            y_peak = i + 0.5 * (a - c) / den
+    ya, yb = max(int(math.floor(y_peak - band)), 0), min(int(math.ceil(y_peak + band)) + 1, n_rows)
+    xa, xb = max(px - half_lat, 0), min(px + half_lat + 1, n_cols)
+    patch = s[ya:yb, xa:xb]
+    wts = np.where(patch >= thr, patch - thr + 1e-3, 0.0)
+    tot = float(wts.sum())
+    x_local = float(np.sum(wts.sum(axis=0) * np.arange(xa, xb)) / tot) if tot > 0 else float(px)
+    return x_local, y_peak
