@@ -80,11 +80,12 @@ def wall_below_the_tip(seed: int, angle_deg: float, gap_m: float = 1.2e-3) -> BM
     return BModeScene(**{**base.__dict__, "interfaces": (Interface(depth, slope=slope, contrast_db=26.0),)})
 
 
-def tip_errors(scenes_and_seeds):
+def tip_errors(scenes_and_seeds, entry: bool = False):
     out = []
     for scene, s in scenes_and_seeds:
         img, truth = bmode_frame(scene, s)
-        out.append(float(np.hypot(*(segment(img, scene.pixel_spacing_m).tip_px - truth.tip_px))))
+        seg = segment(img, scene.pixel_spacing_m, entry_px=tuple(truth.entry_px) if entry else None)
+        out.append(float(np.hypot(*(seg.tip_px - truth.tip_px))))
     return np.array(out)
 
 
@@ -92,6 +93,14 @@ def test_wall_continuing_beyond_the_tip_at_a_small_angle():
     """The tip 1.2 mm above a wall 10 degrees flatter than the needle: the tip stays at the tip (the papers'-era
     profile rule ran on along the wall by 60-90 px in 5 of these 8 frames)."""
     err = tip_errors((wall_below_the_tip(s, 10.0), s) for s in range(8))
+    assert np.all(err <= 15.0), err
+
+
+def test_wall_continuing_beyond_the_tip_with_the_entry_given():
+    """With the entry given every RANSAC curve passes through it: the wall is found without it, weighs nothing in
+    the needle's fit and stops the tip (before, 6 of these 8 frames said "no needle": the curves through the
+    entry were drawn to the wall)."""
+    err = tip_errors(((wall_below_the_tip(s, 10.0), s) for s in range(8)), entry=True)
     assert np.all(err <= 15.0), err
 
 

@@ -41,7 +41,11 @@ region's border, container walls and the bottom line; here:
    bright ridge crossing the curve at more than 15 degrees, another fitted
    curve that spans the region (an interface) -- count for nothing, and an
    interface never extends the needle. The far end of the inliers when the
-   evidence never rises above the threshold.
+   evidence never rises above the threshold. With a given entry the
+   interfaces are found first, by a sequential fit without it
+   (:func:`_walls`), and their points weigh nothing in the fit through the
+   entry (every curve of that fit passes through the entry, and a wall's
+   points would draw it there).
 
 Without a given entry, a needle whose entry and tip (steps 5-6) lie within
 ``wall_reach`` of both edges of the region is a wall after all: no needle.
@@ -189,26 +193,29 @@ def _spans(geo: _Geometry, curve: Curve) -> bool:
     return curve.u_min - lo <= geo.wall_reach and hi - curve.u_max <= geo.wall_reach
 
 
-def _interfaces(geo: _Geometry, curve: Curve, points, settings, resid: float, entry_uv):
-    """(model, u_lo, u_hi) of the fitted curves other than the needle that span the region (step 6).
+def _walls(geo: _Geometry, u, v, w, settings, resid: float, entry_uv) -> list:
+    """Up to two curves that span the region (walls, skin, the water surface), not through the given entry.
 
-    Without a given entry they are among the sequential fit's other curves;
-    with one every fitted curve passed through it, so the points that are
-    not the needle's are searched once more, for up to two spanning curves.
+    Sequential RANSAC without the entry (through it, every curve fitted
+    would pass through the entry and none be a wall); used with a given
+    entry to keep a wall from making the needle's curve and to know where it
+    crosses the needle (step 6).
     """
-    others = [c for c in curve.others if _spans(geo, c)]
-    if entry_uv is not None:
-        u, v, w = points
-        keep = np.ones(u.size, dtype=bool)
-        keep[curve.inliers] = False  # the needle's run only: its model's other inliers may be where a wall crosses it
-        if np.count_nonzero(keep) >= settings.min_inliers:
-            try:
-                found = fit_needle(u[keep], v[keep], w[keep], geo.extent, dataclasses.replace(settings, max_curves=2), None,
-                                   geo.radius_px, judge=lambda c: float(_spans(geo, c)), residual_px=resid,
-                                   gap_px=geo.run_gap, lead_px=geo.snap)
-                others += [c for c in (found, *found.others) if c.score > 0]
-            except ValueError:  # no curve among them spans the region
-                pass
+    if u.size < settings.min_inliers:
+        return []
+    try:
+        found = fit_needle(u, v, w, geo.extent, dataclasses.replace(settings, max_curves=2), None, geo.radius_px,
+                           judge=lambda c: float(_spans(geo, c)), residual_px=resid, gap_px=geo.run_gap, lead_px=geo.snap)
+    except ValueError:  # none spans the region
+        return []
+    eu, ev = entry_uv
+    return [c for c in (found, *found.others) if c.score > 0 and abs(float(c.model(eu)) - ev) > settings.entry_tolerance_px]
+
+
+def _interfaces(geo: _Geometry, curve: Curve, walls) -> tuple:
+    """(model, u_lo, u_hi) of the fitted curves other than the needle that span the region (step 6):
+    the sequential fit's other curves, and the ``walls`` found for a given entry (:func:`_walls`)."""
+    others = [c for c in curve.others if _spans(geo, c)] + list(walls)
     return tuple((c.model, c.u_min, c.u_max) for c in others)
 
 
@@ -346,19 +353,25 @@ def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, setting
             continue
         border = geo.dist[pts.rows.astype(int), pts.cols.astype(int)] * geo.f
         floor = best[0].score if best is not None else 0.0
+        walls, weight = [], pts.evidence
+        if entry_uv is not None:  # a wall's points weigh nothing in the fit through the entry
+            walls = _walls(geo, u, v, pts.evidence, settings, resid, entry_uv)
+            if walls:
+                weight = pts.evidence.copy()
+                weight[np.concatenate([c.support for c in walls])] = 0.0
         try:
-            curve = fit_needle(u, v, pts.evidence, geo.extent, settings, entry_uv, geo.radius_px, min_score=floor,
+            curve = fit_needle(u, v, weight, geo.extent, settings, entry_uv, geo.radius_px, min_score=floor,
                                judge=_judge(geo, border, u, entry_uv), residual_px=resid, gap_px=geo.run_gap, lead_px=geo.snap)
         except ValueError:
             reasons.append(f"every {pol} line found hugs the scan region's border or spans it wall to wall"
                            + (" or misses the entry point" if entry_uv is not None else ""))
             continue
         if best is None or curve.score > best[0].score:
-            best = (curve, pol, u, (u, v, pts.evidence))
+            best = (curve, pol, u, pts.evidence, walls)
     if best is None:
         raise NoNeedle("no needle found: " + "; ".join(reasons))
-    curve, pol, u, points = best
-    snr = curve.evidence / curve.inliers.size
+    curve, pol, u, evidence, walls = best
+    snr = float(evidence[curve.inliers].sum()) / curve.inliers.size
     u_entry, direction = _entry_side(geo, curve, entry_uv)
     coverage = _coverage(u[curve.inliers], curve.u_min, curve.u_max, geo.f)
     if (curve.u_max - curve.u_min) * h < settings.min_extent_m:
@@ -371,7 +384,7 @@ def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, setting
                        f"needs {100 * MIN_COVERAGE:g} %)")
     sign = 1.0 if pol == "bright" else -1.0
     curve = dataclasses.replace(curve, model=_recentred(np.asarray(img, dtype=np.float32), curve, axis, geo.radius_px, sign, entry_uv))
-    normals, interfaces = strengths[pol][1:], _interfaces(geo, curve, points, settings, resid, entry_uv)
+    normals, interfaces = strengths[pol][1:], _interfaces(geo, curve, walls)
     if u_entry is None:  # the needle starts inside the region: where its profile begins, walking back from the far end
         far = curve.u_max if direction > 0 else curve.u_min
         u_entry = _profile_tip(geo, smoothed, normals, curve, far, -direction, sign, noise, interfaces)
