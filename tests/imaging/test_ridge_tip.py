@@ -90,8 +90,8 @@ def tip_errors(scenes_and_seeds, entry: bool = False):
 
 
 def test_wall_continuing_beyond_the_tip_at_a_small_angle():
-    """The tip 1.2 mm above a wall 10 degrees flatter than the needle: the tip stays at the tip (the papers'-era
-    profile rule ran on along the wall by 60-90 px in 5 of these 8 frames)."""
+    """The tip 1.2 mm above a wall 10 degrees flatter than the needle: the tip stays at the tip (the previous
+    profile rule ran on along the wall by 58-91 px in 5 of these 8 frames)."""
     err = tip_errors((wall_below_the_tip(s, 10.0), s) for s in range(8))
     assert np.all(err <= 15.0), err
 
