@@ -344,10 +344,20 @@ def _scene_constants(scene: TransverseScene):
 
 
 def _compress(scene: TransverseScene, env: np.ndarray) -> np.ndarray:
-    env = env * _scene_constants(scene)[2]
-    db = 20.0 * np.log10(np.maximum(env, 1e-12))
-    grey = np.clip(db / scene.dynamic_range_db + scene.tissue_grey, 0.0, 1.0)
-    return np.round(grey * 255.0).astype(np.uint8)
+    """Log compression to uint8: round(255 clip(20 log10(max(env gain, 1e-12)) / range + grey, 0, 1)).
+
+    In place on one float64 copy (the same operations in the same order as the expression).
+    """
+    g = np.multiply(env, _scene_constants(scene)[2])
+    np.maximum(g, 1e-12, out=g)
+    np.log10(g, out=g)
+    g *= 20.0
+    g /= scene.dynamic_range_db
+    g += scene.tissue_grey
+    np.clip(g, 0.0, 1.0, out=g)
+    g *= 255.0
+    np.round(g, out=g)
+    return g.astype(np.uint8)
 
 
 def transverse_frame(
@@ -620,11 +630,13 @@ def _fixed_lines(shape, lines) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=8)
-def _light(shape, uneven: float) -> np.ndarray:
-    """The camera's illumination: a linear gradient times a vignette of relative amplitude ``uneven`` (read-only)."""
+def _light(shape, uneven: float, level: float = 1.0) -> np.ndarray:
+    """The camera's illumination times ``level``: a linear gradient times a vignette of relative amplitude ``uneven`` (read-only)."""
     rows, cols = shape
     yy, xx = np.mgrid[0:rows, 0:cols]
     light = (1.0 - uneven * xx / cols) * (1.0 - uneven * ((xx / cols - 0.5) ** 2 + (yy / rows - 0.5) ** 2))
+    if level != 1.0:
+        light = level * light
     light.setflags(write=False)
     return light
 
@@ -655,12 +667,19 @@ def longitudinal_image(
     needle = _band_coverage(shape, centre, r_px)
     distract = _fixed_lines(shape, scene.lines)
     if scene.polarity == "dark":
-        img = 0.8 * _light(shape, scene.uneven_light)
-        img = img * (1.0 - 0.75 * np.maximum(needle, distract))
+        # 0.8 light (1 - 0.75 max(needle, lines)), blurred, plus noise, to uint8: in place, the same operations
+        img = np.maximum(needle, distract)
+        img *= 0.75
+        np.subtract(1.0, img, out=img)
+        img *= _light(shape, scene.uneven_light, 0.8)
         if scene.blur_px > 0:
             img = ndi.gaussian_filter(img, scene.blur_px)
-        img = img + scene.noise * rng.standard_normal(shape)
-        out = np.round(np.clip(img, 0.0, 1.0) * 255.0).astype(np.uint8)
+        noise = rng.standard_normal(shape)
+        noise *= scene.noise
+        img += noise
+        np.clip(img, 0.0, 1.0, out=img)
+        img *= 255.0
+        out = np.round(img, out=img).astype(np.uint8)
     else:
         sig = (max(scene.blur_px, 0.5),) * 2
         w = _speckle_unit(shape, rng)
