@@ -11,6 +11,8 @@ Two parts, both written to ``benchmarks/results.json``:
   measuring them (:func:`needlebend.imaging.transverse.track`,
   :func:`needlebend.imaging.longitudinal.segment`), writing them, and the
   rest (the simulator, the sensor draws, the dataset's tables and validation).
+  Both parts run this tree's ``src`` (the command through ``PYTHONPATH``, the
+  stages on ``sys.path``), so that two checkouts can be compared in turn.
 
 The machine may be shared: the CPU time is what the processes themselves
 spent; the wall time also says how busy the machine was (printed first).
@@ -34,6 +36,8 @@ from _bench import machine, write_results  # noqa: E402 (benchmarks/ is on sys.p
 
 TARGET = 8.0
 ROOT = Path(__file__).resolve().parent.parent
+# the stages are timed in this process: measure this tree's sources, not whichever needlebend is installed
+sys.path.insert(0, str(ROOT / "src"))
 
 
 def _children_cpu() -> float:

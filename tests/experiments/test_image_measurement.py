@@ -341,3 +341,27 @@ def test_camera_frames_are_their_own_scan_region():
     framed = np.zeros((img.shape[0] + 40, img.shape[1] + 40), dtype=np.uint8)  # a dark margin: a scan region inside
     framed[20:-20, 20:-20] = img
     assert _whole_frame(framed) is None
+
+
+def test_camera_sequence_is_told_to_the_kernel_tally(tmp_path, monkeypatch):
+    """An insertion's camera frames are announced to segment's compiled-kernel tally before the first frame.
+
+    Counted frame by frame only, a worker process of a 10-insertion run (5 insertions) never reached the
+    threshold (~1 s of numpy work); announced, two insertions at the default steps pass it, one does not.
+    """
+    from needlebend.experiments.image_measurement import CAMERA_SEGMENT_S
+    from needlebend.experiments.presets import nominal_tissue
+    from needlebend.experiments.simulator import simulate_insertion
+    from needlebend.experiments.tip_measurement import MeasurementContext
+    from needlebend.imaging import segment_kernel
+
+    told = []
+    monkeypatch.setattr(segment_kernel, "compiled", lambda n, s: told.append((n, s)) or False)
+    p = PRESETS["gelatin"]
+    ins = simulate_insertion(p.needle, nominal_tissue(p), p.depths[::10])
+    m = ImageMeasurement.for_preset(p, camera_step=10e-3, follow=False)
+    cols = m(ins, np.random.default_rng(1), MeasurementContext("01", tmp_path / "images" / "01", tmp_path, None))
+    frames = sum(ref is not None for ref in cols["camera_image"])
+    assert frames >= 5 and told[0] == (frames, CAMERA_SEGMENT_S)
+    per_insertion = round(p.final_depth / ImageMeasurement().camera_step) * CAMERA_SEGMENT_S
+    assert per_insertion < 1.0 <= 2 * per_insertion
