@@ -302,3 +302,27 @@ def track_in_roi(frames, pixel_spacing_m, roi, *, needle_radius_m: float = 0.635
     return dataclasses.replace(
         res, x_px=res.x_px + x0, y_px=res.y_px + y0, roi_px=res.roi_px + shift, origin_m=np.asarray(origin_m, dtype=float)
     )
+
+
+def sector_apex(mask: np.ndarray) -> tuple[float, float] | None:
+    """(row, col) where a sector's two straight side edges meet (the convex probe's beams fan out from it).
+
+    Fitted by least squares to the first and the last column of ``mask``
+    in the middle half of its rows (the side edges there, clear of the
+    arcs at the top and the bottom). None when the sides are (nearly)
+    parallel, the region is too small, or they meet below its top (not
+    a sector: the beams run along the rows' normal, down the columns).
+    """
+    rows = np.flatnonzero(mask.any(axis=1))
+    if rows.size < 8:
+        return None
+    r = rows[(rows >= rows[0] + 0.25 * rows.size) & (rows <= rows[0] + 0.75 * rows.size)].astype(float)
+    left = np.argmax(mask[r.astype(int)], axis=1).astype(float)
+    right = mask.shape[1] - 1 - np.argmax(mask[r.astype(int), ::-1], axis=1).astype(float)
+    (bl, al), (br, ar) = np.polyfit(r, left, 1), np.polyfit(r, right, 1)  # col = a + b row
+    if bl - br >= -1e-3:  # the sides do not widen downwards
+        return None
+    row = (al - ar) / (br - bl)
+    if row > rows[0]:
+        return None
+    return float(row), float(al + bl * row)

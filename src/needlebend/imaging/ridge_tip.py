@@ -44,6 +44,24 @@ bright line. Here (:func:`tip_profile`, :func:`change_point`):
    within ``TIP_ALIGN_DEG`` of the curve the tip is the peak (the interface,
    not the needle, goes on), across a structure that crosses the curve it is
    the middle of the foreign run (the least worst error).
+5. **The needle's shadow** (:func:`shadow_evidence`, bright needles only).
+   A metal needle shadows the tissue beyond it along the beam, and the
+   shadow ends where the needle ends: a cue to the tip independent of its
+   echo, which may have faded into the background there. Along the curve,
+   the median over the band ``SHADOW_BAND_RADII`` beyond it along the beam
+   (past the needle's lower wall and its reverberations; down the columns,
+   or away from the sector's apex, :func:`.region.sector_apex`) of how much
+   darker it is than the tissue's mean at the same depth, over the noise,
+   averaged over a diameter along; in background SDs from the same
+   statistic on copies of the curve shifted up clear of the band. A known
+   sample whose shadow evidence reaches ``SHADOW_THRESHOLD`` counts as the
+   needle in step 4 (its increment at least ``SHADOW_CREDIT``), however
+   faint its echo. Real shadows are partial, fade with depth, and are
+   absent when the needle runs nearly along the beam or lies in a bright,
+   speckle-poor region: the cue is used only when the shaft itself shadows
+   (the median over the inliers' span reaches the threshold), so without a
+   shadow the tip is step 4's alone. A wall below the tip is bright, not
+   dark (no shadow evidence), and foreign samples stay foreign.
 """
 
 from __future__ import annotations
@@ -55,8 +73,10 @@ import numpy as np
 from scipy import ndimage as ndi
 
 from .needle_fit import QuadraticModel, arc_table
+from .region import sector_apex
 
-__all__ = ["TIP_THRESHOLD", "TIP_ALIGN_DEG", "TipProfile", "side_evidence", "background", "tip_profile", "change_point"]
+__all__ = ["TIP_THRESHOLD", "TIP_ALIGN_DEG", "SHADOW_THRESHOLD", "TipProfile", "side_evidence", "background",
+           "shadow_evidence", "tip_profile", "change_point"]
 
 #: Evidence above the frame's background (in background SDs) that a sample of the needle must exceed on balance.
 TIP_THRESHOLD = 1.5
@@ -71,15 +91,27 @@ TIP_FRACTION = 0.3
 #: Copies of the curve, each side, that sample the frame's background (step 2).
 BACKGROUND_COPIES = 6
 
+#: The band below the needle whose darkness is its acoustic shadow (step 5): from and to this many needle
+#: radii beyond the curve, along the beam (past the needle's lower wall and its reverberations).
+SHADOW_BAND_RADII = (4.0, 12.0)
+
+#: Shadow evidence (background SDs) above which a sample counts as the needle whatever its echo (step 5).
+SHADOW_THRESHOLD = 1.5
+
+#: Increment over the threshold a shadowed sample adds to the change point's sum (step 5): it counts as
+#: needle, no more (a long shadow does not outweigh the echo's evidence elsewhere).
+SHADOW_CREDIT = 0.5
+
 
 @dataclass(frozen=True)
 class TipProfile:
-    """Samples along the curve from the start (steps 1–3).
+    """Samples along the curve from the start (steps 1–3 and 5).
 
     ``u``; ``z`` (background SDs); ``foreign`` (step 3); ``known`` (counted:
     not foreign, outside the border band); ``inside`` the region; ``along``:
     on an interface aligned with the curve; ``level``: the needle's median
-    ``z`` over its inliers' span.
+    ``z`` over its inliers' span; ``shadow``: the shadow evidence (step 5,
+    background SDs; None: not measured, as 0 everywhere).
     """
 
     u: np.ndarray
@@ -89,6 +121,7 @@ class TipProfile:
     inside: np.ndarray
     along: np.ndarray
     level: float
+    shadow: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -172,6 +205,90 @@ def background(geo, smoothed, path, sign, noise, level, needle_level):
     return med, max(sd, 1e-6)
 
 
+def _depth_reference(geo, smoothed, apex, noise, level):
+    """Step 5: the tissue's mean brightness at each depth along the beam (working px from the top row, or from the
+    sector's apex) over the region, each pixel capped at ``level`` + 3 noise levels (a wall or the needle in a
+    row barely moves it); returned with the depth of points ``(r, c)``."""
+    capped = np.minimum(smoothed, level + 3.0 * noise)
+    if apex is None:  # the rows' means
+        count = np.count_nonzero(geo.mask, axis=1)
+        have = np.flatnonzero(count > 0)
+        if have.size == 0:
+            return None
+        ref = np.where(geo.mask, capped, 0.0).sum(axis=1)[have] / count[have]
+        return lambda r, c: np.interp(r, have, ref)
+    rr, cc = np.nonzero(geo.mask)
+    if rr.size == 0:
+        return None
+    vals = capped[rr, cc]
+    depth = lambda r, c: np.hypot(r - apex[0], c - apex[1])  # noqa: E731
+    k = np.floor(depth(rr, cc)).astype(int)
+    k -= k.min()
+    count = np.bincount(k)
+    ref = np.bincount(k, vals) / np.maximum(count, 1)
+    have = np.flatnonzero(count > 0)
+    ref = np.interp(np.arange(ref.size), have, ref[have])
+    k0 = float(np.floor(depth(rr, cc)).min())
+    return lambda r, c: np.interp(depth(r, c) - k0, np.arange(ref.size), ref)
+
+
+def shadow_evidence(geo, smoothed, ug, vg, reference, apex, noise):
+    """Step 5 along the samples ``(ug, vg)`` (arrays, the path along the last axis): (evidence, measurable).
+
+    The evidence is how much darker than the tissue at the same depth
+    (``reference``, :func:`_depth_reference`) the band ``SHADOW_BAND_RADII``
+    beyond the curve along the beam is (down the columns, or away from the
+    sector's ``apex``), in noise levels, averaged over the band and over one
+    needle diameter along (seven samples across the band). Measurable: both
+    ends of the band lie in the (convex) region.
+    """
+    r, c = geo.uv_to_rc(ug, vg)
+    if apex is None:
+        br, bc = np.ones_like(r), np.zeros_like(c)
+    else:
+        dr, dc = r - apex[0], c - apex[1]
+        norm = np.maximum(np.hypot(dr, dc), 1e-9)
+        br, bc = dr / norm, dc / norm
+    lo, hi = SHADOW_BAND_RADII
+    t = np.linspace(lo * geo.rw, hi * geo.rw, 7)
+    pr, pc = r[..., None] + t * br[..., None], c[..., None] + t * bc[..., None]
+    vals = ndi.map_coordinates(smoothed, np.stack([pr.ravel(), pc.ravel()]), order=1, mode="nearest").reshape(pr.shape)
+    ok = np.ones(r.shape, dtype=bool)
+    for k in (0, -1):  # the band's two ends inside: the whole band (the region is convex)
+        ri, ci = np.round(pr[..., k]).astype(int), np.round(pc[..., k]).astype(int)
+        inside = (ri >= 0) & (ri < geo.mask.shape[0]) & (ci >= 0) & (ci < geo.mask.shape[1])
+        inside[inside] = geo.mask[ri[inside], ci[inside]]
+        ok &= inside
+    dark = np.median(reference(pr, pc) - vals, axis=-1) / noise  # the median: a wall crossing the band is not light
+    width = max(1, int(round(2.0 * geo.rw)))
+    return ndi.uniform_filter1d(dark, width, axis=-1, mode="nearest"), ok
+
+
+def _shadow(geo, smoothed, path, noise, level):
+    """Step 5: the shadow evidence along the curve in background SDs (the same statistic on copies of the
+    curve shifted up, as in step 2, gives its median and robust SD); 0 where the band leaves the region."""
+    ug, vg, _, _ = path
+    apex = sector_apex(geo.mask)
+    reference = _depth_reference(geo, smoothed, apex, noise, level)
+    if reference is None:
+        return np.zeros(ug.size)
+    dark, ok = shadow_evidence(geo, smoothed, ug, vg, reference, apex, noise)
+    # copies above the curve, clear of it by the band's length: below the needle its shadow goes on, and
+    # nearer above it the needle itself lies in their band
+    d = _offset(geo)
+    shifts = -(SHADOW_BAND_RADII[1] + 1.0) * geo.radius_px - d * np.arange(2 * BACKGROUND_COPIES)
+    step = max(1, ug.size // 100)  # a hundred samples per copy are plenty for two statistics
+    ug2 = np.broadcast_to(ug[::step], (shifts.size, ug[::step].size))
+    vg2 = vg[None, ::step] + shifts[:, None]
+    dark2, ok2 = shadow_evidence(geo, smoothed, ug2, vg2, reference, apex, noise)
+    vals = dark2[ok2 & _inside(geo, ug2, vg2, geo.band_w)]
+    if vals.size < 20:
+        return np.zeros(ug.size)
+    med = float(np.median(vals))
+    sd = max(1.4826 * float(np.median(np.abs(vals - med))), 1e-6)
+    return np.where(ok, (dark - med) / sd, 0.0)
+
+
 def _aligned(geo, normals, ug, vg, nu, nv) -> np.ndarray:
     """Step 3: the ridge's normal (Hessian eigenvector) within TIP_ALIGN_DEG of the curve's, over one diameter."""
     nr, nc = normals
@@ -200,7 +317,7 @@ def _on_interface(geo, interfaces, model, ug, vg):
 
 
 def tip_profile(geo, smoothed, normals, model, u0, u1, sign, noise, span, interfaces=()) -> TipProfile:
-    """Steps 1–3 from ``u0`` towards ``u1``.
+    """Steps 1–3 and 5 from ``u0`` towards ``u1``.
 
     ``normals`` are the ridge filter's (n_row, n_col) on the working grid,
     ``span`` the (u_min, u_max) of the needle's inliers (the needle's level
@@ -226,14 +343,21 @@ def tip_profile(geo, smoothed, normals, model, u0, u1, sign, noise, span, interf
     foreign = ndi.binary_closing(np.pad(foreign, width), np.ones(width, dtype=bool))[width:-width]  # one structure, not a few
     known = ~foreign & _inside(geo, ug, vg, geo.band_w)
     zl = z[on & known]
+    shadow = _shadow(geo, smoothed, path, noise, level) if sign > 0 else None  # a dark (camera) needle casts none
+    if shadow is not None:  # no cue unless the shaft shadows: parallel to the beam, a bright region, no needle
+        sl = shadow[on & known & (shadow != 0.0)]
+        if sl.size < 3 or float(np.median(sl)) < SHADOW_THRESHOLD:
+            shadow = None
     return TipProfile(ug, z, foreign, known, _inside(geo, ug, vg, 1.0), interface & along,
-                      float(np.median(zl)) if zl.size >= 3 else 0.0)
+                      float(np.median(zl)) if zl.size >= 3 else 0.0, shadow)
 
 
 def change_point(profile: TipProfile) -> float | None:
     """Step 4: the ``u`` where the summed ``z - threshold`` over known samples (up to leaving the region) peaks.
 
-    The threshold is ``max(TIP_THRESHOLD, TIP_FRACTION x profile.level)``.
+    The threshold is ``max(TIP_THRESHOLD, TIP_FRACTION x profile.level)``;
+    a sample whose ``shadow`` reaches ``SHADOW_THRESHOLD`` adds at least
+    ``SHADOW_CREDIT`` (step 5).
     When the peak is followed by foreign samples (the curve runs into a
     structure of its own), the needle may go on inside it: the tip is the
     middle of that stretch when the structure crosses the curve, the peak
@@ -246,7 +370,10 @@ def change_point(profile: TipProfile) -> float | None:
     out = np.flatnonzero(~profile.inside[first[0]:])  # the samples before the region's edge do not count
     n = int(first[0] + out[0]) if out.size else profile.u.size
     theta = max(TIP_THRESHOLD, TIP_FRACTION * profile.level)
-    total = np.cumsum(np.where(profile.known[:n], profile.z[:n] - theta, 0.0))
+    inc = profile.z[:n] - theta
+    if profile.shadow is not None:  # step 5: a shadowed sample is the needle's, however faint its echo
+        inc = np.where(profile.shadow[:n] >= SHADOW_THRESHOLD, np.maximum(inc, SHADOW_CREDIT), inc)
+    total = np.cumsum(np.where(profile.known[:n], inc, 0.0))
     k = int(np.argmax(total))  # the first of equal sums: foreign samples after it add nothing
     if total[k] <= 0:
         return None

@@ -34,7 +34,9 @@ Needle
     face)|^angle_power`` with the angle to the beam; the last ``tip_length_m``
     is ``tip_fade_db`` fainter still. ``reverb_count`` reverberation copies every
     ``reverb_spacing_m`` below, each ``reverb_decay`` times the one above; an
-    acoustic shadow below it (echogenicity times ``shadow``).
+    acoustic shadow beyond it along the beam (echogenicity times ``shadow``; down
+    the columns, or radially from the apex for a convex probe; it ends where
+    the needle ends).
 Clutter
     ``interfaces`` (:class:`Interface`): long bright lines across the whole
     region (container walls, skin, fascia, the water surface), brighter and
@@ -293,9 +295,23 @@ def _needle_reflector(scene: BModeScene, centre: np.ndarray, mask: np.ndarray):
     spacing = (2 * scene.needle_radius_m if scene.reverb_spacing_m is None else scene.reverb_spacing_m) / h
     for k in range(1, scene.reverb_count + 1):
         reflect += scene.reverb_decay**k * ndi.shift(needle, (k * spacing, 0.0), order=1, mode="constant")
-    below = np.maximum.accumulate(cover, axis=0) > 0.5
-    below &= cover < 0.5
-    return reflect * mask, below
+    return reflect * mask, _shadowed(scene, cover > 0.5)
+
+
+def _shadowed(scene: BModeScene, needle: np.ndarray) -> np.ndarray:
+    """Pixels beyond the needle along the beam (down the columns; radially from the apex for a convex probe)."""
+    if scene.probe == "linear":
+        return np.maximum.accumulate(needle, axis=0) & ~needle
+    rows, cols = needle.shape
+    yy, xx = np.mgrid[0:rows, 0:cols].astype(np.float32)
+    ax, ay = (cols - 1) / 2.0, -scene.sector_apex_above_m / scene.pixel_spacing_m
+    r = np.hypot(xx - ax, yy - ay)
+    step = 0.5 / float(r.max())  # half a pixel at the deepest point: every beam sampled
+    beam = np.round(np.arctan2(xx - ax, yy - ay) / step).astype(np.int64)
+    beam -= beam.min()
+    first = np.full(int(beam.max()) + 1, np.inf)
+    np.minimum.at(first, beam[needle], r[needle])  # the needle's nearest point on each beam
+    return (r > first[beam]) & ~needle
 
 
 def _interfaces(scene: BModeScene, mask: np.ndarray, sigma) -> np.ndarray:
