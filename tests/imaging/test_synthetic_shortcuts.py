@@ -14,7 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from needlebend.imaging.synthetic import (Boundary, Calcification, TransverseScene, _band_coverage, _clutter_field,
+from needlebend.imaging.synthetic_longitudinal import _band_coverage
+from needlebend.imaging.synthetic import (Boundary, Calcification, TransverseScene, _clutter_field,
                                           _scene_constants, _speckle_rms, transverse_frame)
 
 

@@ -64,7 +64,7 @@ from scipy import ndimage as ndi
 from scipy.spatial import cKDTree
 
 from .._checks import check_in_range, check_nonnegative, check_positive
-from .synthetic import _db, _speckle_rms, _speckle_unit
+from ._speckle import _db, _speckle_rms, _speckle_unit
 
 __all__ = ["Interface", "BModeScene", "BModeTruth", "bmode_frame", "random_bmode_scene", "burn_in_annotations", "jpeg"]
 
