@@ -213,8 +213,7 @@ def test_k1_below_zero_finds_both_roots_of_the_slight_non_monotonicity():
             v0 = model.depth_evaluator(depth, k1).raw(q, 0.0)
             reach = kr.max_deflection(model, q, depth, k1)
             assert reach == pytest.approx(reference_max_deflection(model, q, depth, k1), rel=1e-12, abs=0.0)
-            if not reach > v0:
-                pytest.skip("no rise above v(0) for this needle")
+            assert reach > v0 * (1.0 + 1e-3), (reach, v0)  # the rise this test is about (0.5 %)
             # between v(0) and the maximum: crossed on the way up and on the way down; just below the
             # maximum both crossings lie in one grid cell, found only by looking into the extremum
             for defl in (0.5 * (v0 + reach), (1.0 - 1e-9) * reach):

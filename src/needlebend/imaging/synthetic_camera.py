@@ -33,6 +33,7 @@ from scipy import ndimage as ndi
 
 from .._checks import check_in_range, check_nonnegative
 from .synthetic_bmode import _band, jpeg
+from .synthetic_longitudinal import arc_points
 
 __all__ = ["CameraScene", "CameraTruth", "camera_frame"]
 
@@ -97,14 +98,6 @@ class CameraTruth:
     pixel_spacing_m: float
 
 
-def _arc(x0, y0, phi0, kappa, length, step=0.25) -> np.ndarray:
-    s = np.linspace(0.0, length, max(2, int(math.ceil(length / step)) + 1))
-    if abs(kappa * length) < 1e-9:
-        return np.column_stack([x0 + s * math.cos(phi0), y0 + s * math.sin(phi0)])
-    phi = phi0 + kappa * s
-    return np.column_stack([x0 + (np.sin(phi) - math.sin(phi0)) / kappa, y0 - (np.cos(phi) - math.cos(phi0)) / kappa])
-
-
 def camera_frame(scene: CameraScene, rng: np.random.Generator | int | None = None) -> tuple[np.ndarray, CameraTruth]:
     """One camera frame (uint8) of the needle in the gel and its truth (module docstring)."""
     rng = np.random.default_rng(rng)
@@ -122,7 +115,7 @@ def camera_frame(scene: CameraScene, rng: np.random.Generator | int | None = Non
     phi0 = math.radians(scene.heading_deg)
     kappa = scene.curvature_per_m * h
     ex, ey = float(gx0), gy0 + scene.entry_depth_m / h
-    inside = _arc(ex, ey, phi0, kappa, scene.inserted_length_m / h)
+    inside = arc_points(ex, ey, phi0, kappa, scene.inserted_length_m / h)
     back = scene.holder_gap_m / h
     outside = np.column_stack([ex - np.linspace(back, 0.0, max(2, int(back * 4) + 1)) * math.cos(phi0),
                                ey - np.linspace(back, 0.0, max(2, int(back * 4) + 1)) * math.sin(phi0)])

@@ -140,13 +140,17 @@ def needle_centreline(scene: LongitudinalScene, step_px: float = 0.25) -> np.nda
     closed form: x = x0 + (sin(phi) - sin(phi0)) / kappa, etc.
     """
     h = scene.pixel_spacing_m
-    length_px = scene.inserted_length_m / h
-    n = max(2, int(math.ceil(length_px / step_px)) + 1)
-    s = np.linspace(0.0, length_px, n)
-    phi0 = math.radians(scene.heading_deg)
-    kappa = scene.curvature_per_m * h  # 1/px
     x0, y0 = scene.entry_px
-    if abs(kappa * length_px) < 1e-9:
+    return arc_points(x0, y0, math.radians(scene.heading_deg), scene.curvature_per_m * h,
+                      scene.inserted_length_m / h, step_px)
+
+
+def arc_points(x0: float, y0: float, phi0: float, kappa: float, length: float, step: float = 0.25) -> np.ndarray:
+    """Points (x, y) of a constant-curvature arc from (x0, y0), heading ``phi0`` (rad), curvature ``kappa``
+    (1/px, rows down), of arc length ``length`` px, every ``step`` px or closer (closed form, module docstring)."""
+    n = max(2, int(math.ceil(length / step)) + 1)
+    s = np.linspace(0.0, length, n)
+    if abs(kappa * length) < 1e-9:
         return np.column_stack([x0 + s * math.cos(phi0), y0 + s * math.sin(phi0)])
     phi = phi0 + kappa * s
     x = x0 + (np.sin(phi) - math.sin(phi0)) / kappa
