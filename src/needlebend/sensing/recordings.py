@@ -68,7 +68,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 __all__ = [
     "AXIAL_COLUMNS",
@@ -620,9 +619,10 @@ def savgol(values, window: int, order: int = 2, *, deriv: int = 0) -> np.ndarray
             f"smoothing window must be an odd integer > order {order} and <= the {x.size} samples (got {window!r})"
         )
     window, order = int(window), int(order)
+    from scipy.signal import oaconvolve, savgol_coeffs, savgol_filter  # here: scipy.signal takes ~0.6 s to import
+
     if window <= _FFT_WINDOW:
         return savgol_filter(x, window, order, deriv=deriv, mode="interp")
-    from scipy.signal import oaconvolve, savgol_coeffs
 
     out = oaconvolve(x, savgol_coeffs(window, order, deriv=deriv), mode="same")
     half = window // 2
