@@ -398,7 +398,8 @@ def write(root, metadata: Mapping, insertions: Sequence[InsertionTable], *, forc
         if ins.truth is not None:
             entry["truth"] = f"truth/{ins.id}.npz"
             (root / "truth").mkdir(parents=True, exist_ok=True)
-            np.savez_compressed(root / entry["truth"], **{k: np.asarray(v) for k, v in ins.truth.items()})
+            # uncompressed: zlib saves ~20 % of these floats' bytes and takes ~20 ms an insertion
+            np.savez(root / entry["truth"], **{k: np.asarray(v) for k, v in ins.truth.items()})
         listed.append(entry)
     meta["insertions"] = listed
     root.mkdir(parents=True, exist_ok=True)

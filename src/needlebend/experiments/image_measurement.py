@@ -317,6 +317,40 @@ class ImageMeasurement:
         NoisyTipMeasurement(PROBE_SPEC)(insertion, rng, context)
         return ImageJob(self, insertion, sub, context)
 
+    def warm_up(self, *, kernels: bool = True) -> None:
+        """Ready this process for the image work: the image modules imported, with ``kernels`` the compiled kernels loaded.
+
+        :func:`needlebend.experiments.simulate.simulate_experiment` calls it with ``kernels=False`` before its
+        worker processes fork (they inherit the modules), and each worker runs it as it starts, while the first
+        insertion is still being simulated, so that a worker's first insertion runs as fast as the others. With
+        ``kernels`` it segments one camera frame and tracks two transverse frames of its own (from a generator
+        of its own: nothing of a dataset is drawn); the results are the same with or without it (the compiled
+        kernels and the numpy expressions give the same values, ``benchmarks/segment_equivalence.py``).
+        """
+        from ..imaging.longitudinal import SegmentSettings, segment
+        from ..imaging.synthetic import LongitudinalScene, longitudinal_image, transverse_sequence
+        from ..imaging.transverse import track
+        from ..model import kernel
+
+        if not kernels:
+            kernel.preload()  # the simulator imports numba in this process anyway: imported once for every worker
+            return
+        kernel.load()
+        rng = np.random.default_rng(0)
+        cv, tv, radius = self.camera, self.transverse, 0.65e-3
+        scene = LongitudinalScene(shape_px=tuple(cv.shape_px), pixel_spacing_m=cv.pixel_spacing, polarity="dark",
+                                  entry_px=tuple(cv.entry_px), heading_deg=0.0, curvature_per_m=0.5,
+                                  inserted_length_m=0.5 * cv.axial_range, needle_radius_m=radius, noise=cv.noise)
+        img, _ = longitudinal_image(scene, rng)
+        seq = transverse_sequence(tv.scene(self.biological), np.tile(np.array(tv.axis_px, float) * tv.pixel_spacing, (2, 1)), rng=rng)
+        try:
+            segment(img, cv.pixel_spacing, entry_px=tuple(cv.entry_px), inserted_length_m=scene.inserted_length_m, polarity="dark",
+                    origin_m=cv.origin, settings=SegmentSettings(needle_radius_m=radius), roi=(0, 0, img.shape[1], img.shape[0]),
+                    scan_region="none")
+            track(seq.frames, tv.pixel_spacing, radius, start_px=tuple(tv.axis_px), origin_m=tv.origin, axis_m=(0.0, 0.0))
+        except ValueError:  # nothing found in the warm-up frames: the kernels are loaded all the same
+            pass
+
     def measure_images(self, insertion: Insertion, rng: np.random.Generator, context: MeasurementContext) -> dict:
         """Render, write and measure every image sequence of one insertion from the child generator ``rng``."""
         n = insertion.depth.size

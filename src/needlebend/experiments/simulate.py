@@ -214,15 +214,23 @@ def _table(drawn: _Drawn, measured: dict, probe_plane_depth) -> InsertionTable:
     return InsertionTable(drawn.ins_id, cols, drawn.axial, drawn.truth)
 
 
-def _run_jobs(drawn_iter, workers: int, progress, total: int) -> list:
-    """(drawn, columns) in order: pending jobs run in ``workers`` processes while the next insertions are drawn."""
+def _run_jobs(drawn_iter, workers: int, progress, total: int, warm_up=None) -> list:
+    """(drawn, columns) in order: pending jobs run in ``workers`` processes while the next insertions are drawn.
+
+    The workers start before the first insertion is drawn: ``warm_up(kernels=False)`` (if given) runs here
+    first, then ``warm_up()`` in each worker while this process simulates.
+    """
     import concurrent.futures as cf
     import multiprocessing as mp
+
+    if warm_up is not None:
+        warm_up(kernels=False)
 
     # fork: the workers start at once with the modules already imported (spawn would import numpy and scipy again)
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
     out, futures = [], []
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=warm_up) as pool:
+        pool.submit(int)  # starts the workers (all of them under fork), which warm up while the parent simulates
         for drawn in drawn_iter:
             m = drawn.measured
             futures.append((drawn, pool.submit(m) if callable(m) else None))
@@ -308,7 +316,8 @@ def simulate_experiment(
             yield _draw_insertion(ins_id, preset, tissue, st, rng, measure, ctx, thin_sample, defer)
 
     if defer:
-        done = _run_jobs(drawn_insertions(), min(int(workers), n_insertions), progress, n_insertions)
+        done = _run_jobs(drawn_insertions(), min(int(workers), n_insertions), progress, n_insertions,
+                         warm_up=getattr(measure, "warm_up", None))
     else:
         done = []
         for k, d in enumerate(drawn_insertions(), start=1):

@@ -274,7 +274,7 @@ def _image_column(root: Path, rel: str, h: str, cells, counts: dict, probs: list
             probs.append(Problem(rel, why, row=line, column=h))
         elif not inside(file_):
             probs.append(Problem(rel, f"must be a relative path inside the dataset folder (got {text!r})", row=line, column=h))
-        elif not (root / file_).is_file():
+        elif file_ not in counts and not (root / file_).is_file():  # a file counted is a file
             probs.append(Problem(rel, f"names an image that does not exist ({file_})", row=line, column=h))
         else:
             if file_ not in counts:

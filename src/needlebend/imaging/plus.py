@@ -34,28 +34,41 @@ __all__ = ["read_plus_metafile", "write_plus_metafile", "read_plus_nrrd", "write
 
 # ------------------------------------------------------------------ PLUS metafile
 def _parse_metaio_header(raw: bytes, path: Path) -> tuple[dict[str, str], dict[int, dict[str, str]], int]:
-    """Header fields, per-frame fields and the byte offset of the pixel data."""
+    """Header fields, per-frame fields and the byte offset of the pixel data.
+
+    The header ends with the first line (``\\n``-terminated) whose name is
+    ``ElementDataFile``; a line without ``=`` is skipped.
+    """
     fields: dict[str, str] = {}
     frames: dict[int, dict[str, str]] = {}
-    pos = 0
-    while True:
-        end = raw.find(b"\n", pos)
-        if end < 0:
-            raise _unreadable(path, "header has no ElementDataFile line")
-        line = raw[pos:end].decode("latin-1").rstrip("\r")
-        pos = end + 1
-        if "=" not in line:
-            if line.strip():
-                continue
+    end = _header_end(raw)
+    if end < 0:
+        raise _unreadable(path, "header has no ElementDataFile line")
+    for line in raw[:end].decode("latin-1").split("\n"):
+        name, eq, value = line.partition("=")
+        if not eq:
             continue
-        name, value = (part.strip() for part in line.split("=", 1))
-        m = _FRAME_FIELD.match(name)
+        name, value = name.strip(), value.strip()
+        m = _FRAME_FIELD.match(name) if name.startswith("Seq_Frame") else None
         if m:
             frames.setdefault(int(m.group(1)), {})[m.group(2)] = value
-            continue
-        fields[name] = value
-        if name == "ElementDataFile":
-            return fields, frames, pos
+        else:
+            fields[name] = value
+    return fields, frames, end + 1
+
+
+def _header_end(raw: bytes) -> int:
+    """Index of the ``\\n`` ending the first line named ``ElementDataFile``, or -1."""
+    at = raw.find(b"ElementDataFile")
+    while at >= 0:
+        start, stop = raw.rfind(b"\n", 0, at) + 1, raw.find(b"\n", at)
+        if stop < 0:
+            return -1
+        name, eq, _ = raw[start:stop].decode("latin-1").partition("=")
+        if eq and name.strip() == "ElementDataFile":
+            return stop
+        at = raw.find(b"ElementDataFile", stop)
+    return -1
 
 
 def _frame_layout(kinds: list[str], sizes: list[int], path: Path) -> tuple[int, int, int, int]:
@@ -151,7 +164,7 @@ def _data_block(path: Path, data_file: str, raw: bytes, offset: int) -> bytes:
     never reads files outside itself).
     """
     if data_file == "LOCAL":
-        return raw[offset:]
+        return memoryview(raw)[offset:]  # a view: the block is not copied before it is decoded
     name = Path(data_file)
     if not data_file or name.is_absolute() or data_file.startswith(("/", "\\")) or ".." in name.parts or len(name.parts) != 1:
         raise _unreadable(path, f"ElementDataFile {data_file!r} must name a file in the header's own folder")

@@ -19,7 +19,7 @@ import importlib.util
 import os
 import warnings
 
-__all__ = ["jit", "kernel_name", "compiled_available", "active", "load", "WORK_THRESHOLD"]
+__all__ = ["jit", "kernel_name", "compiled_available", "active", "load", "preload", "WORK_THRESHOLD"]
 
 _ENV = "NEEDLEBEND_KERNEL"
 #: Joint steps of Python sweeps (~1 s of work) after which loading numba (~0.3–0.6 s) pays for itself.
@@ -54,6 +54,14 @@ def compiled_available() -> bool:
     if _state["numba"] is not None:
         return _state["numba"] is not False
     return _wanted() != "python" and importlib.util.find_spec("numba") is not None
+
+
+def preload() -> bool:
+    """Import numba now without switching the tally's kernels on (a process about to fork workers that will use it).
+
+    True when numba is available and not disabled.
+    """
+    return bool(_numba())
 
 
 def load() -> bool:
