@@ -1,7 +1,10 @@
 """Does ``segment`` give the same answers as a reference checkout? (a check for speed-only changes)
 
 Generates frames once (realistic B-mode scenes of every benchmark kind, with
-and without a needle, camera frames, float and cropped copies), runs
+and without a needle, camera frames, float and cropped copies, and the dark
+96 x 760 px camera frames that ``needlebend simulate --images`` segments in a
+gelatin insertion, with the options it passes: entry, inserted length, dark
+polarity, the whole frame as ROI), runs
 :func:`needlebend.imaging.longitudinal.segment` on each with several option
 sets in this checkout and, in a subprocess, in the reference checkout's
 ``src``, and compares: the same "no needle" reason, the same polarity and
@@ -10,7 +13,7 @@ this checkout both with its numpy expressions and with its compiled kernels.
 
 Run (a reference checkout of main, e.g. ``git worktree add /tmp/ref main``)::
 
-    PYTHONPATH=src .venv/bin/python benchmarks/segment_equivalence.py --reference /tmp/ref/src [--frames 12]
+    PYTHONPATH=src .venv/bin/python benchmarks/segment_equivalence.py --reference /tmp/ref/src [--frames 12] [--insertions 1]
 
 Exit code 0 when every case agrees, 1 otherwise (the differing cases are printed).
 """
@@ -35,8 +38,14 @@ OPTION_SETS = (
 )
 
 
-def make_cases(n: int) -> list[dict]:
-    """Frames with their pixel spacing, entry and inserted length (None for the frames without a needle)."""
+def make_cases(n: int, insertions: int = 1) -> list[dict]:
+    """Frames with their pixel spacing, entry and inserted length (None for the frames without a needle).
+
+    The camera frames of ``insertions`` simulated gelatin insertions (:mod:`_camera_frames`) carry the
+    measurement's own ``segment`` options (``options``), run as they are and with the option sets.
+    """
+    from _camera_frames import camera_frames
+
     from needlebend.imaging.synthetic_bmode import Interface, bmode_frame, random_bmode_scene
     from needlebend.imaging.synthetic_camera import CameraScene, camera_frame
 
@@ -69,6 +78,9 @@ def make_cases(n: int) -> list[dict]:
         img, truth = camera_frame(scene, k)
         cases.append(dict(name=f"camera {k}", image=img, h=scene.pixel_spacing_m, entry=tuple(truth.entry_px),
                           length=scene.inserted_length_m))
+    for k, (img, h, options) in enumerate(camera_frames(insertions) if insertions > 0 else []):
+        cases.append(dict(name=f"simulate camera {k}", image=img, h=h, entry=options["entry_px"],
+                          length=options["inserted_length_m"], options=options))
     return cases
 
 
@@ -78,6 +90,8 @@ def run_cases(cases: list[dict]) -> list[dict]:
 
     out = []
     for case in cases:
+        if "options" in case:  # exactly as the measurement calls it
+            out.append(_answer(case, "measurement", lambda: segment(case["image"], case["h"], **case["options"])))
         for label, opts in OPTION_SETS:
             kw = {k: v for k, v in opts.items() if not k.startswith("use_")}
             if opts.get("use_entry"):
@@ -88,17 +102,21 @@ def run_cases(cases: list[dict]) -> list[dict]:
                 kw["inserted_length_m"] = case["length"]
             if "roi" in case:
                 kw["roi"] = case["roi"]
-            try:
-                r = segment(case["image"], case["h"], **kw)
-            except Exception as exc:  # noqa: BLE001 - any error is an answer to compare
-                out.append(dict(case=case["name"], options=label, error=f"{type(exc).__name__}: {exc}"))
-                continue
-            out.append(dict(
-                case=case["name"], options=label, polarity=r.polarity, method=r.method, inliers=r.inliers,
-                tip=r.tip_px, entry=r.entry_px, coefficients=r.coefficients, curve=r.curve_px,
-                itip=r.intensity_tip_px, snr=r.snr, confidence=r.confidence,
-            ))
+            out.append(_answer(case, label, lambda: segment(case["image"], case["h"], **kw)))
     return out
+
+
+def _answer(case: dict, label: str, run) -> dict:
+    """The numbers of ``run()``'s result, or its error's class and message."""
+    try:
+        r = run()
+    except Exception as exc:  # noqa: BLE001 - any error is an answer to compare
+        return dict(case=case["name"], options=label, error=f"{type(exc).__name__}: {exc}")
+    return dict(
+        case=case["name"], options=label, polarity=r.polarity, method=r.method, inliers=r.inliers,
+        tip=r.tip_px, entry=r.entry_px, coefficients=r.coefficients, curve=r.curve_px,
+        itip=r.intensity_tip_px, snr=r.snr, confidence=r.confidence,
+    )
 
 
 def compare(ref: list[dict], new: list[dict], tol: float) -> list[str]:
@@ -138,6 +156,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reference", help="the reference checkout's src directory (put on PYTHONPATH in a subprocess)")
     ap.add_argument("--frames", type=int, default=12, help="B-mode scenes (each with a needle-free twin)")
+    ap.add_argument("--insertions", type=int, default=1,
+                    help="simulated gelatin insertions whose camera frames are cases (0: none)")
     ap.add_argument("--tol", type=float, default=1e-6, help="largest difference in px (and in snr, confidence)")
     ap.add_argument("--run", nargs=2, metavar=("CASES", "OUT"), help=argparse.SUPPRESS)  # the subprocess's job
     args = ap.parse_args()
@@ -151,7 +171,7 @@ def main() -> int:
         ap.error("--reference is required")
     if not os.path.isdir(args.reference):
         ap.error(f"--reference {args.reference!r} is not a directory")
-    cases = make_cases(args.frames)
+    cases = make_cases(args.frames, args.insertions)
     with tempfile.TemporaryDirectory() as tmp:
         cases_file, ref_file = os.path.join(tmp, "cases.pkl"), os.path.join(tmp, "ref.pkl")
         with open(cases_file, "wb") as fh:

@@ -29,7 +29,7 @@ region's border, container walls and the bottom line; here:
    :data:`MIN_COVERAGE` of its span. Confidence:
    ``coverage * min(1, snr / (2 MIN_EVIDENCE))``.
 5. The curve is moved across to the needle's centre at full resolution,
-   piece by piece, and refitted (:func:`_recentred`, :func:`_centre_offset`:
+   piece by piece, and refitted (:func:`_recentred`, :func:`_centre_offsets`:
    one radius below the upper edge of a bright needle, whose reverberation
    tail and shadow lie below it and pull the ridge filter's centre down; the
    middle of a dark one).
@@ -228,46 +228,75 @@ def _profile_tip(geo, smoothed, normals, curve, u_start, direction, sign, noise,
     return change_point(profile)
 
 
-def _centre_offset(crop, model: QuadraticModel, u_lo: float, u_hi: float, axis: str, radius_px: float, sign: float) -> float:
-    """Across-curve shift (px, in v) that centres the curve on the needle.
+def _piece_medians(values: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """``np.median`` of each consecutive piece of ``values`` (``sizes`` elements each, all > 0), the same values."""
+    starts = np.cumsum(sizes) - sizes
+    srt = values[np.lexsort((values, np.repeat(np.arange(sizes.size), sizes)))]  # sorted within each piece
+    mid = starts + sizes // 2
+    return np.where(sizes % 2 == 1, srt[mid], (srt[mid - 1] + srt[mid]) / 2)  # np.median's mean of the middle two
 
-    The image is averaged along the curve into one cross profile ``P(t)``
-    (``t`` along the normal, positive downwards). A bright (ultrasound)
-    needle is centred one radius below its upper edge, the steepest rise of
-    ``P`` within [-2r, r]: the upper wall's echo is its sharpest feature,
-    while reverberations and the shadow lie below it and pull the ridge
-    filter's centre down. A dark (camera) needle is symmetric: the centroid,
-    within 1.5 r, of ``P`` below the straight background line fitted to its
-    flanks (2 r to 3 r on both sides; an uneven light is a slope). The shift
-    stays within +-r.
+
+def _cross_profiles(crop, model: QuadraticModel, grids: list, t: np.ndarray, axis: str, sign: float):
+    """Each piece's cross profile ``P(t)`` (rows of a float32 array, in the needle's polarity) and the median
+    of ``sqrt(1 + p'(u)^2)`` over its samples ``u`` (``grids``, one array each).
+
+    The image is sampled once for all pieces (bilinear samples are pointwise, so each piece's block equals
+    what sampling it alone gives), laid out piece by piece as ``(t, u)`` blocks whose mean along ``u`` is the
+    profile.
     """
-    r = max(radius_px, 1.0)
-    uu = np.arange(u_lo, u_hi + 1e-9, 2.0)
-    if uu.size < 3:
-        return 0.0
+    sizes = np.array([g.size for g in grids])
+    uu = np.concatenate(grids)
     vv, slope = model(uu), model.slope(uu)
     norm = np.sqrt(1.0 + slope**2)
     nu, nv = -slope / norm, 1.0 / norm
-    step = 0.5
-    t = np.arange(-3.0 * r, 3.0 * r + 1e-9, step)
     pu = uu[None, :] + t[:, None] * nu[None, :]
     pv = vv[None, :] + t[:, None] * nv[None, :]
-    coords = np.stack([pv.ravel(), pu.ravel()]) if axis == "x" else np.stack([pu.ravel(), pv.ravel()])
-    prof = sign * sample(crop, coords[0], coords[1]).reshape(t.size, uu.size).mean(axis=1)  # map_coordinates, order 1
-    if sign > 0:
-        grad = np.gradient(ndi.gaussian_filter1d(prof, max(1.0, 0.25 * r / step)), step)
-        score = np.where((t >= -2.0 * r) & (t <= r), grad, -np.inf)
-    else:
-        # a dark needle: the centroid of the profile below the background line through its flanks
-        flank = (np.abs(t) >= 2.0 * r) & (np.abs(t) <= 3.0 * r)
-        slope_b, icpt = np.polyfit(t[flank], prof[flank], 1)
-        depth = prof - (icpt + slope_b * t)  # prof is sign * image: the needle is a positive bump
-        core = np.abs(t) <= 1.5 * r
-        wgt = np.clip(depth[core], 0.0, None)
-        if wgt.sum() <= 0:
-            return 0.0
-        o = float(np.clip(np.sum(wgt * t[core]) / wgt.sum(), -r, r))
-        return o * float(np.median(norm))
+    ends = np.cumsum(sizes)
+    bounds = list(zip((ends - sizes).tolist(), ends.tolist()))
+    pu = np.concatenate([pu[:, a:b].ravel() for a, b in bounds])  # piece by piece, each a C-ordered (t, u) block
+    pv = np.concatenate([pv[:, a:b].ravel() for a, b in bounds])
+    vals = sample(crop, pv, pu) if axis == "x" else sample(crop, pu, pv)  # map_coordinates, order 1
+    at = np.r_[0, np.cumsum(sizes * t.size)]
+    prof = np.stack([sign * vals[at[i] : at[i + 1]].reshape(t.size, n).mean(axis=1) for i, n in enumerate(sizes.tolist())])
+    return prof, _piece_medians(norm, sizes)
+
+
+def _flank_lines(x: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(slopes, intercepts) of ``np.polyfit(x, row, 1)`` for each row, bit for bit.
+
+    np.polyfit's own steps (the column-scaled Vandermonde matrix, one
+    ``lstsq`` per row with its ``rcond``), the matrix built once; a single
+    ``lstsq`` of all rows would solve them differently in the last bits.
+    """
+    x = np.asarray(x) + 0.0
+    lhs = np.vander(x, 2)
+    scale = np.sqrt((lhs * lhs).sum(axis=0))
+    lhs /= scale
+    rcond = len(x) * np.finfo(x.dtype).eps
+    coef = np.array([np.linalg.lstsq(lhs, np.asarray(y) + 0.0, rcond)[0] / scale for y in rows])
+    return coef[:, 0], coef[:, 1]
+
+
+def _dark_offsets(prof: np.ndarray, t: np.ndarray, r: float) -> np.ndarray:
+    """A dark needle's shift per profile row: the centroid, within 1.5 r, of ``P`` below the straight
+    background line fitted to its flanks (2 r to 3 r on both sides); 0 without a bump."""
+    flank = (np.abs(t) >= 2.0 * r) & (np.abs(t) <= 3.0 * r)
+    slope_b, icpt = _flank_lines(t[flank], prof[:, flank])
+    depth = prof - (icpt[:, None] + slope_b[:, None] * t[None, :])  # prof is sign * image: the needle is a positive bump
+    core = np.abs(t) <= 1.5 * r
+    wgt = np.clip(depth[:, core], 0.0, None)
+    # row by row: a 1-D sum (pairwise) is what each piece's own sum was; numpy's sum along an axis may add
+    # in another order
+    total = np.array([row.sum() for row in wgt])
+    moment = np.array([row.sum() for row in wgt * t[core]])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        o = np.clip(moment / total, -r, r)
+    return np.where(total <= 0, 0.0, o)  # (a NaN profile stays NaN)
+
+
+def _bright_offset(score: np.ndarray, t: np.ndarray, step: float, r: float) -> float:
+    """A bright needle's shift from one profile's masked gradient ``score``: one radius below the steepest
+    rise (parabolic peak), within +-r; 0 when there is none."""
     j = int(np.argmax(score))
     if not np.isfinite(score[j]):
         return 0.0
@@ -277,12 +306,43 @@ def _centre_offset(crop, model: QuadraticModel, u_lo: float, u_hi: float, axis: 
         den = a - 2 * b + c
         if den < 0:
             o += step * 0.5 * (a - c) / den
-    o = float(np.clip(o + r, -r, r))  # the centre is one radius below the upper edge
-    return o * float(np.median(norm))
+    return float(np.clip(o + r, -r, r))  # the centre is one radius below the upper edge
+
+
+def _centre_offsets(crop, model: QuadraticModel, pieces, axis: str, radius_px: float, sign: float) -> np.ndarray:
+    """Across-curve shift (px, in v) that centres the curve on the needle, for each piece (u_lo, u_hi).
+
+    The image is averaged along the piece into one cross profile ``P(t)``
+    (``t`` along the normal, positive downwards). A bright (ultrasound)
+    needle is centred one radius below its upper edge, the steepest rise of
+    ``P`` within [-2r, r]: the upper wall's echo is its sharpest feature,
+    while reverberations and the shadow lie below it and pull the ridge
+    filter's centre down. A dark (camera) needle is symmetric: the centroid,
+    within 1.5 r, of ``P`` below the straight background line fitted to its
+    flanks (2 r to 3 r on both sides; an uneven light is a slope). The shift
+    stays within +-r; 0 for a piece shorter than three samples (one per 2 px).
+    """
+    r = max(radius_px, 1.0)
+    step = 0.5
+    t = np.arange(-3.0 * r, 3.0 * r + 1e-9, step)
+    grids = [np.arange(a, b + 1e-9, 2.0) for a, b in pieces]
+    use = np.flatnonzero([g.size >= 3 for g in grids])
+    offs = np.zeros(len(grids))
+    if use.size == 0:
+        return offs
+    prof, stretch = _cross_profiles(crop, model, [grids[i] for i in use], t, axis, sign)
+    if sign > 0:
+        grad = np.gradient(ndi.gaussian_filter1d(prof, max(1.0, 0.25 * r / step), axis=1), step, axis=1)
+        score = np.where((t >= -2.0 * r) & (t <= r), grad, -np.inf)
+        o = np.array([_bright_offset(row, t, step, r) for row in score])
+    else:
+        o = _dark_offsets(prof, t, r)
+    offs[use] = o * stretch
+    return offs
 
 
 def _recentred(crop, curve: Curve, axis: str, radius_px: float, sign: float, entry_uv=None) -> QuadraticModel:
-    """The curve refitted through the needle's centre found piece by piece (:func:`_centre_offset`).
+    """The curve refitted through the needle's centre found piece by piece (:func:`_centre_offsets`).
 
     The span of the inliers is cut into pieces of ``max(6 r, 20)`` px; each
     piece's centre is shifted across by its own offset, and the quadratic is
@@ -296,10 +356,10 @@ def _recentred(crop, curve: Curve, axis: str, radius_px: float, sign: float, ent
     n = int((curve.u_max - curve.u_min) // piece)
     if n < (2 if entry_uv is not None else 4):
         c0, c1, c2 = model.coef
-        return QuadraticModel((c0 + _centre_offset(crop, model, curve.u_min, curve.u_max, axis, radius_px, sign), c1, c2))
+        return QuadraticModel((c0 + _centre_offsets(crop, model, [(curve.u_min, curve.u_max)], axis, radius_px, sign)[0], c1, c2))
     edges = np.linspace(curve.u_min, curve.u_max, n + 1)
     mids = 0.5 * (edges[1:] + edges[:-1])
-    offs = np.array([_centre_offset(crop, model, a, b, axis, radius_px, sign) for a, b in zip(edges[:-1], edges[1:])])
+    offs = _centre_offsets(crop, model, list(zip(edges[:-1], edges[1:])), axis, radius_px, sign)
     keep = np.abs(offs - np.median(offs)) <= radius_px
     if keep.sum() < (2 if entry_uv is not None else 3):
         c0, c1, c2 = model.coef
