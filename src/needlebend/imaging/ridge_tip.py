@@ -162,14 +162,12 @@ def side_evidence(geo, smoothed, ug, vg, nu, nv, sign: float, noise: float, leve
     """
     d = _offset(geo)
     width = max(1, int(round(2.0 * geo.rw)))
-
-    def at(offset):
-        r, c = geo.uv_to_rc(ug + offset * nu, vg + offset * nv)
-        vals = ndi.map_coordinates(smoothed, np.stack([r.ravel(), c.ravel()]), order=1, mode="nearest").reshape(r.shape)
-        return sign * (vals - level) / noise
-
-    centre = at(0.0)
-    side = at(-d) if sign > 0 else np.maximum(at(-d), at(d))  # -d: above (v grows downwards)
+    offsets = (0.0, -d) if sign > 0 else (0.0, -d, d)  # the centre, the side above (v grows downwards), below
+    r, c = geo.uv_to_rc(np.stack([ug + o * nu for o in offsets]), np.stack([vg + o * nv for o in offsets]))
+    vals = ndi.map_coordinates(smoothed, np.stack([r.ravel(), c.ravel()]), order=1, mode="nearest").reshape(r.shape)
+    at = sign * (vals - level) / noise  # one call for all offsets (its samples are pointwise)
+    centre = at[0]
+    side = at[1] if sign > 0 else np.maximum(at[1], at[2])
     return _Sides(ndi.uniform_filter1d(centre - side, width, axis=-1, mode="nearest"),
                   ndi.uniform_filter1d(centre, width, axis=-1, mode="nearest"),
                   ndi.maximum_filter1d(side, width, axis=-1, mode="nearest"))

@@ -59,6 +59,7 @@ where the contrast profile begins (step 6 walked back from the far end).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -228,37 +229,26 @@ def _profile_tip(geo, smoothed, normals, curve, u_start, direction, sign, noise,
     return change_point(profile)
 
 
-def _piece_medians(values: np.ndarray, sizes: np.ndarray) -> np.ndarray:
-    """``np.median`` of each consecutive piece of ``values`` (``sizes`` elements each, all > 0), the same values."""
-    starts = np.cumsum(sizes) - sizes
-    srt = values[np.lexsort((values, np.repeat(np.arange(sizes.size), sizes)))]  # sorted within each piece
-    mid = starts + sizes // 2
-    return np.where(sizes % 2 == 1, srt[mid], (srt[mid - 1] + srt[mid]) / 2)  # np.median's mean of the middle two
-
-
 def _cross_profiles(crop, model: QuadraticModel, grids: list, t: np.ndarray, axis: str, sign: float):
     """Each piece's cross profile ``P(t)`` (rows of a float32 array, in the needle's polarity) and the median
     of ``sqrt(1 + p'(u)^2)`` over its samples ``u`` (``grids``, one array each).
 
-    The image is sampled once for all pieces (bilinear samples are pointwise, so each piece's block equals
-    what sampling it alone gives), laid out piece by piece as ``(t, u)`` blocks whose mean along ``u`` is the
-    profile.
+    Consecutive pieces with as many samples are done together, as a (piece, t, u) block: bilinear samples
+    are pointwise, and a mean (or median) along the last axis of a C-ordered block is each piece's own, so
+    the values are those of each piece done alone.
     """
-    sizes = np.array([g.size for g in grids])
-    uu = np.concatenate(grids)
-    vv, slope = model(uu), model.slope(uu)
-    norm = np.sqrt(1.0 + slope**2)
-    nu, nv = -slope / norm, 1.0 / norm
-    pu = uu[None, :] + t[:, None] * nu[None, :]
-    pv = vv[None, :] + t[:, None] * nv[None, :]
-    ends = np.cumsum(sizes)
-    bounds = list(zip((ends - sizes).tolist(), ends.tolist()))
-    pu = np.concatenate([pu[:, a:b].ravel() for a, b in bounds])  # piece by piece, each a C-ordered (t, u) block
-    pv = np.concatenate([pv[:, a:b].ravel() for a, b in bounds])
-    vals = sample(crop, pv, pu) if axis == "x" else sample(crop, pu, pv)  # map_coordinates, order 1
-    at = np.r_[0, np.cumsum(sizes * t.size)]
-    prof = np.stack([sign * vals[at[i] : at[i + 1]].reshape(t.size, n).mean(axis=1) for i, n in enumerate(sizes.tolist())])
-    return prof, _piece_medians(norm, sizes)
+    prof, stretch = [], []
+    for _, group in itertools.groupby(grids, key=len):
+        uu = np.stack(list(group))
+        vv, slope = model(uu), model.slope(uu)
+        norm = np.sqrt(1.0 + slope**2)
+        nu, nv = -slope / norm, 1.0 / norm
+        pu = uu[:, None, :] + t[None, :, None] * nu[:, None, :]
+        pv = vv[:, None, :] + t[None, :, None] * nv[:, None, :]
+        vals = sample(crop, pv, pu) if axis == "x" else sample(crop, pu, pv)  # map_coordinates, order 1
+        prof.append(sign * vals.reshape(pu.shape).mean(axis=2))
+        stretch.append(np.median(norm, axis=1))
+    return np.concatenate(prof), np.concatenate(stretch)
 
 
 def _flank_lines(x: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -284,7 +274,7 @@ def _dark_offsets(prof: np.ndarray, t: np.ndarray, r: float) -> np.ndarray:
     slope_b, icpt = _flank_lines(t[flank], prof[:, flank])
     depth = prof - (icpt[:, None] + slope_b[:, None] * t[None, :])  # prof is sign * image: the needle is a positive bump
     core = np.abs(t) <= 1.5 * r
-    wgt = np.clip(depth[:, core], 0.0, None)
+    wgt = np.ascontiguousarray(np.clip(depth[:, core], 0.0, None))  # (a mask on the columns may give F order)
     # row by row: a 1-D sum (pairwise) is what each piece's own sum was; numpy's sum along an axis may add
     # in another order
     total = np.array([row.sum() for row in wgt])
