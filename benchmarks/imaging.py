@@ -34,7 +34,16 @@ speed, each with a naive baseline in the same run:
   (target <= 20 ms per 640 x 480 frame), with the paper pipeline timed in
   the same run as the baseline.
 
-Run: ``.venv/bin/python benchmarks/imaging.py [--quick] [--section realistic|segment-speed]``.
+* camera frames of ``needlebend simulate --images`` -- :func:`~needlebend.imaging.longitudinal.segment`
+  on the 70 dark 96 x 760 px camera frames of one simulated gelatin insertion,
+  with the measurement's own options (entry, inserted length, dark polarity,
+  the whole frame as ROI; :mod:`_camera_frames`): the median CPU time per
+  frame, with the numpy expressions and with the compiled kernels; with
+  ``--reference SRC`` the same frames are timed in a subprocess on another
+  checkout's ``src`` (e.g. main before a change), alternating with this one,
+  as the baseline of the same run.
+
+Run: ``.venv/bin/python benchmarks/imaging.py [--quick] [--section realistic|segment-speed|camera-speed] [--reference SRC]``.
 Medians over repeats; the figures depend on the machine (printed first).
 """
 
@@ -314,6 +323,76 @@ def print_segment_speed(repeat: int) -> None:
     print(f"  papers' pipeline (method='paper'), baseline:    {t['paper'][0]:6.1f} / {t['paper'][1]:6.1f}")
 
 
+def camera_speed(frames: list, repeat: int) -> dict:
+    """Median CPU ms per camera frame over ``frames`` (image, spacing, options), median of ``repeat`` passes:
+    {"numpy": ms, "compiled": ms} (the compiled kernels' first call is made before the timing)."""
+    from needlebend.imaging.segment_kernel import forced
+
+    def one_pass() -> float:
+        times = []
+        for img, h, options in frames:
+            t0 = time.process_time()
+            try:
+                segment(img, h, **options)
+            except ValueError:  # no needle (the shortest insertions): timed as well
+                pass
+            times.append(time.process_time() - t0)
+        return float(np.median(times))
+
+    out = {}
+    for name, kernels in (("numpy", False), ("compiled", True)):
+        with forced(kernels):
+            one_pass()  # warm
+            out[name] = float(np.median([one_pass() for _ in range(repeat)])) * 1e3
+    return out
+
+
+def _camera_speed_child(frames_file: str, repeat: int) -> None:
+    """The subprocess of --reference: time the pickled frames on the checkout on PYTHONPATH, print JSON."""
+    import json
+    import pickle
+
+    with open(frames_file, "rb") as fh:
+        frames = pickle.load(fh)
+    print(json.dumps(camera_speed(frames, repeat)))
+
+
+def print_camera_speed(repeat: int, reference: str | None) -> None:
+    import json
+    import os
+    import pickle
+    import subprocess
+    import sys
+    import tempfile
+
+    from _camera_frames import camera_frames
+
+    frames = camera_frames(1)
+    runs = {"this checkout": []}
+    if reference:
+        runs["reference"] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        frames_file = os.path.join(tmp, "frames.pkl")
+        with open(frames_file, "wb") as fh:
+            pickle.dump(frames, fh)
+        for _ in range(3 if reference else 1):  # alternating, so that a change of load hits both
+            runs["this checkout"].append(camera_speed(frames, repeat))
+            if reference:
+                env = {**os.environ, "PYTHONPATH": os.path.abspath(reference) + os.pathsep + os.path.dirname(__file__)}
+                out = subprocess.run([sys.executable, os.path.abspath(__file__), "--camera-child", frames_file, str(repeat)],
+                                     env=env, check=True, capture_output=True, text=True).stdout
+                runs["reference"].append(json.loads(out.strip().splitlines()[-1]))
+    print(f"Camera frames of simulate --images: segment on the {len(frames)} dark 96x760 frames of a gelatin insertion,")
+    print(f"CPU ms per frame (median over the frames, median of {repeat} passes{', 3 alternating runs' if reference else ''}):")
+    for label, rows in runs.items():
+        cells = "   ".join(f"{k} {min(r[k] for r in rows):5.2f}-{max(r[k] for r in rows):5.2f}" for k in ("numpy", "compiled"))
+        print(f"  {label:>14}: {cells}")
+    if reference:
+        for k in ("numpy", "compiled"):
+            ratio = np.median([r[k] for r in runs["reference"]]) / np.median([r[k] for r in runs["this checkout"]])
+            print(f"  speed-up, {k}: {ratio:.2f}x")
+
+
 def print_realistic(quick: bool) -> None:
     n = 8 if quick else 40
     print(f"Realistic longitudinal B-mode: {n} frames of 640x480 px at 0.12 mm per scene (needle entering at the scan")
@@ -329,14 +408,23 @@ def print_realistic(quick: bool) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer frames and seeds (a smoke run)")
-    ap.add_argument("--section", choices=("all", "transverse", "longitudinal", "realistic", "segment-speed"), default="all",
-                    help="segment-speed: only the realistic frame's segment timing")
+    ap.add_argument("--section", choices=("all", "transverse", "longitudinal", "realistic", "segment-speed", "camera-speed"),
+                    default="all", help="segment-speed: only the realistic frame's segment timing; camera-speed: only the "
+                    "camera frames of simulate --images")
+    ap.add_argument("--reference", help="camera-speed: another checkout's src directory, timed alongside as the baseline")
+    ap.add_argument("--camera-child", nargs=2, metavar=("FRAMES", "REPEAT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.camera_child:
+        _camera_speed_child(args.camera_child[0], int(args.camera_child[1]))
+        return
     quick = args.quick
     print(machine())
     print()
     if args.section == "segment-speed":
         print_segment_speed(5 if quick else 15)
+        return
+    if args.section == "camera-speed":
+        print_camera_speed(3 if quick else 7, args.reference)
         return
     if args.section in ("all", "realistic"):
         print_realistic(quick)

@@ -330,6 +330,26 @@ def test_bilinear_samples_equal_map_coordinates(shape, seed, n, compiled):
     np.testing.assert_array_equal(got, ref)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.tuples(st.integers(1, 40), st.integers(1, 40)), st.integers(0, 10**6))
+def test_bilinear_samples_far_outside_equal_map_coordinates(shape, seed):
+    """Beyond the edge scipy weighs the edge pixel by the coordinate's own fraction (twice), it does not clamp the
+    coordinate: the same value but for the last bit, which decides a float32 tie -- frequent at quarter columns,
+    where the other axis's double sum is exact."""
+    from needlebend.imaging.segment_kernel import sample
+
+    rng = np.random.default_rng(seed)
+    img = ndi.gaussian_filter(rng.random(shape), 1.0).astype(np.float32)
+    rows = rng.uniform(-40, shape[0] + 40, 2000)
+    cols = np.round(rng.uniform(-40, shape[1] + 40, 2000) * 4) / 4
+    swap = rng.random(2000) < 0.5
+    rows[swap], cols[swap] = np.round(rows[swap] * 4) / 4, rng.uniform(-40, shape[1] + 40, int(swap.sum()))
+    ref = ndi.map_coordinates(img, np.stack([rows, cols]), order=1, mode="nearest")
+    with kernels(True):
+        got = sample(img, rows, cols)
+    np.testing.assert_array_equal(got.view(np.uint32), ref.view(np.uint32))
+
+
 def test_nan_coordinates_are_left_to_scipy():
     from needlebend.imaging.segment_kernel import sample
 

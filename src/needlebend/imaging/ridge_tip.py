@@ -74,6 +74,7 @@ from scipy import ndimage as ndi
 
 from .needle_fit import QuadraticModel, arc_table
 from .region import sector_apex
+from .segment_kernel import sample
 
 __all__ = ["TIP_THRESHOLD", "TIP_ALIGN_DEG", "SHADOW_THRESHOLD", "TipProfile", "side_evidence", "background",
            "shadow_evidence", "tip_profile", "change_point"]
@@ -164,8 +165,7 @@ def side_evidence(geo, smoothed, ug, vg, nu, nv, sign: float, noise: float, leve
     width = max(1, int(round(2.0 * geo.rw)))
     offsets = (0.0, -d) if sign > 0 else (0.0, -d, d)  # the centre, the side above (v grows downwards), below
     r, c = geo.uv_to_rc(np.stack([ug + o * nu for o in offsets]), np.stack([vg + o * nv for o in offsets]))
-    vals = ndi.map_coordinates(smoothed, np.stack([r.ravel(), c.ravel()]), order=1, mode="nearest").reshape(r.shape)
-    at = sign * (vals - level) / noise  # one call for all offsets (its samples are pointwise)
+    at = sign * (sample(smoothed, r, c).reshape(r.shape) - level) / noise  # one call for all: samples are pointwise
     centre = at[0]
     side = at[1] if sign > 0 else np.maximum(at[1], at[2])
     return _Sides(ndi.uniform_filter1d(centre - side, width, axis=-1, mode="nearest"),
@@ -250,7 +250,7 @@ def shadow_evidence(geo, smoothed, ug, vg, reference, apex, noise):
     lo, hi = SHADOW_BAND_RADII
     t = np.linspace(lo * geo.rw, hi * geo.rw, 7)
     pr, pc = r[..., None] + t * br[..., None], c[..., None] + t * bc[..., None]
-    vals = ndi.map_coordinates(smoothed, np.stack([pr.ravel(), pc.ravel()]), order=1, mode="nearest").reshape(pr.shape)
+    vals = sample(smoothed, pr, pc).reshape(pr.shape)
     ok = np.ones(r.shape, dtype=bool)
     for k in (0, -1):  # the band's two ends inside: the whole band (the region is convex)
         ri, ci = np.round(pr[..., k]).astype(int), np.round(pc[..., k]).astype(int)

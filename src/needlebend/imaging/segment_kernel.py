@@ -189,41 +189,26 @@ def normals(kept: np.ndarray):
 
 # ------------------------------------------------------------------ bilinear samples
 @jit
-def _upper_index(i1, n):
-    """scipy.ndimage's index for the upper neighbour ``i1`` >= ``n`` (its mirror at the edge; 0 when n is 1)."""
-    if n <= 1:
-        return 0
-    s2 = 2 * n - 2
-    idx = i1 - s2 * (i1 // s2)
-    return s2 - idx if idx >= n else idx
+def _nearest_index(i, n):
+    """scipy.ndimage's neighbour index ``i`` in mode "nearest": clamped to [0, n - 1]."""
+    return 0 if i < 0 else (n - 1 if i > n - 1 else i)
 
 
 @jit
 def _bilinear(img, rows, cols, out):
+    # scipy's order-1 spline in mode "nearest": the weights from the coordinate itself (not clamped: a
+    # point beyond the edge weighs the edge pixel twice), the two neighbours' indices clamped to the image
     n_r, n_c = img.shape
     for k in range(rows.size):
         r, c = rows[k], cols[k]
-        if r < 0.0:  # mode "nearest": the coordinate clamped to the image
-            r = 0.0
-        elif r > n_r - 1:
-            r = np.float64(n_r - 1)
-        if c < 0.0:
-            c = 0.0
-        elif c > n_c - 1:
-            c = np.float64(n_c - 1)
         fr, fc = np.floor(r), np.floor(c)
         a0 = 1.0 - (r - fr)  # spline weights of order 1: 1 - x, then 1 minus that
         a1 = 1.0 - a0
         b0 = 1.0 - (c - fc)
         b1 = 1.0 - b0
-        i0, j0 = int(fr), int(fc)
-        i1, j1 = i0 + 1, j0 + 1
-        if i1 >= n_r:
-            i1 = _upper_index(i1, n_r)
-            i0 = 0 if n_r <= 1 else i0
-        if j1 >= n_c:
-            j1 = _upper_index(j1, n_c)
-            j0 = 0 if n_c <= 1 else j0
+        lo_r, lo_c = min(max(fr, -1.0), np.float64(n_r)), min(max(fc, -1.0), np.float64(n_c))  # int-safe
+        i0, j0 = _nearest_index(int(lo_r), n_r), _nearest_index(int(lo_c), n_c)
+        i1, j1 = _nearest_index(int(lo_r) + 1, n_r), _nearest_index(int(lo_c) + 1, n_c)
         t = 0.0
         t += (np.float64(img[i0, j0]) * a0) * b0  # the corners in scipy's order, the weights row then column
         t += (np.float64(img[i0, j1]) * a0) * b1
