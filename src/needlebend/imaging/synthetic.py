@@ -53,7 +53,8 @@ import numpy as np
 from scipy import ndimage as ndi
 
 from .._checks import check_in_range, check_nonnegative, check_positive
-from ._speckle import _db, _speckle_rms, _speckle_unit
+from ._speckle import (_add_noise, _compiled, _db, _gaussian, _speckle_rms, _speckle_unit, _splat_plane,
+                       _tissue_frames, _weights)
 from .synthetic_longitudinal import (  # noqa: F401  (re-exported: the generators' one import)
     Line,
     LongitudinalScene,
@@ -205,22 +206,46 @@ class TransverseSequence:
 
 
 def _splat(shape: tuple[int, int], xs: np.ndarray, ys: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Bilinear splat of weighted (real or complex) sub-pixel points (x = column, y = row) into an image."""
-    out = np.zeros(shape, dtype=np.result_type(weights.dtype, np.float64))
+    """Bilinear splat of weighted (real or complex) sub-pixel points (x = column, y = row) into an image.
+
+    Each pixel sums its shares in the order of the corners (top left, top
+    right, bottom left, bottom right), point by point within each: one
+    ``bincount`` (a sequential sum) in that order.
+    """
+    dtype = np.result_type(weights.dtype, np.float64)
+    if _compiled(xs.size) and xs.dtype == ys.dtype == np.float64 and weights.dtype in (np.float64, np.complex128):
+        out = np.zeros(shape, dtype=dtype)
+        if dtype == np.complex128:
+            re, im = np.zeros(shape), np.zeros(shape)
+            _splat_plane(xs, ys, np.ascontiguousarray(weights.real), re)
+            _splat_plane(xs, ys, np.ascontiguousarray(weights.imag), im)
+            out.real, out.imag = re, im
+        else:
+            _splat_plane(xs, ys, weights, out)
+        return out
     x0 = np.floor(xs).astype(int)
     y0 = np.floor(ys).astype(int)
     fx, fy = xs - x0, ys - y0
+    index, values = [], []
     for dy, dx, w in ((0, 0, (1 - fy) * (1 - fx)), (0, 1, (1 - fy) * fx), (1, 0, fy * (1 - fx)), (1, 1, fy * fx)):
         r, c = y0 + dy, x0 + dx
         ok = (r >= 0) & (r < shape[0]) & (c >= 0) & (c < shape[1])
-        np.add.at(out, (r[ok], c[ok]), (weights * w)[ok])
-    return out
+        index.append(r[ok] * shape[1] + c[ok])
+        values.append((weights * w)[ok])
+    index, values = np.concatenate(index), np.concatenate(values)
+    size = shape[0] * shape[1]
+    if np.iscomplexobj(values):
+        out = np.empty(shape, dtype=dtype)
+        out.real = np.bincount(index, weights=values.real, minlength=size).reshape(shape)
+        out.imag = np.bincount(index, weights=values.imag, minlength=size).reshape(shape)
+        return out
+    return np.bincount(index, weights=values.astype(np.float64), minlength=size).reshape(shape).astype(dtype, copy=False)
 
 
 def _reflector_patch(shape, xs, ys, weights, sigma_px):
     """The points' bounding patch (r0, r1, c0, c1) and ``G * R`` in it, or None when no patch is inside the image.
 
-    Filtering is done in the patch only (the PSF is local).
+    Filtering is done in the patch only (the PSF is local), with zeros outside it.
     """
     if xs.size == 0:
         return None
@@ -232,13 +257,7 @@ def _reflector_patch(shape, xs, ys, weights, sigma_px):
     if r0 >= r1 or c0 >= c1:
         return None
     patch = _splat((r1 - r0, c1 - c0), xs - c0, ys - r0, weights)
-    if np.iscomplexobj(patch):
-        patch = ndi.gaussian_filter(patch.real, sigma_px, mode="constant") + 1j * ndi.gaussian_filter(
-            patch.imag, sigma_px, mode="constant"
-        )
-    else:
-        patch = ndi.gaussian_filter(patch, sigma_px, mode="constant")
-    return (r0, r1, c0, c1), patch
+    return (r0, r1, c0, c1), _gaussian(patch, sigma_px, mode="constant")
 
 
 def _normalised_reflector(shape, xs, ys, weights, sigma_px, peak) -> np.ndarray:
@@ -256,26 +275,45 @@ def _normalised_reflector(shape, xs, ys, weights, sigma_px, peak) -> np.ndarray:
     return out
 
 
-def _needle_echo_points(scene: TransverseScene, centre_m, visible: float):
-    """Sub-pixel points (x, y in px) and amplitudes of the needle's arc and tail."""
+@functools.lru_cache(maxsize=16)
+def _needle_echo_shape(scene: TransverseScene):
+    """What the needle echo's points share in every frame: offsets from the centre (px) and amplitudes (read-only).
+
+    (r sin t, r cos t) of the arc, the tail's row offsets k * spacing (0 for
+    the arc itself), and the amplitudes of the arc and its copies.
+    """
     h = scene.pixel_spacing_m
     r = scene.needle_radius_m / h
-    xc, yc = centre_m[0] / h, centre_m[1] / h
     t_max = math.radians(scene.arc_half_angle_deg)
     n = max(8, int(math.ceil(2 * t_max * r / 0.25)))
     t = np.linspace(-t_max, t_max, n)
-    ax, ay = xc + r * np.sin(t), yc - r * np.cos(t)
     aw = np.exp(-((t / t_max) ** 2))
     spacing_m = scene.reverb_spacing_m if scene.reverb_spacing_m is not None else 2 * scene.needle_radius_m
     spacing = spacing_m / h
     # each reverberation travels 2*spacing further: its phase lags by 2*pi*f0*(2*spacing/c)
     lag = 2.0 * math.pi * scene.centre_frequency_hz * 2.0 * spacing_m / scene.sound_speed_m_per_s
-    xs, ys, ws = [ax], [ay], [aw.astype(complex)]
-    for k in range(1, scene.reverb_count + 1):
-        xs.append(ax)
-        ys.append(ay + k * spacing)
-        ws.append(aw * scene.reverb_decay**k * np.exp(-1j * k * lag))
-    return np.concatenate(xs), np.concatenate(ys), np.concatenate(ws), visible
+    ws = [aw.astype(complex)] + [aw * scene.reverb_decay**k * np.exp(-1j * k * lag) for k in range(1, scene.reverb_count + 1)]
+    arrays = (r * np.sin(t), r * np.cos(t), np.array([k * spacing for k in range(1, scene.reverb_count + 1)]),
+              np.concatenate(ws))
+    for a in arrays:
+        a.setflags(write=False)
+    return arrays
+
+
+def _needle_echo_points(scene: TransverseScene, centre_m, visible: float):
+    """Sub-pixel points (x, y in px) and amplitudes of the needle's arc and tail.
+
+    The arc ``(x_c + r sin t, y_c - r cos t)``, then each copy of the tail
+    ``k * spacing`` below it.
+    """
+    h = scene.pixel_spacing_m
+    xc, yc = centre_m[0] / h, centre_m[1] / h
+    r_sin, r_cos, below, ws = _needle_echo_shape(scene)
+    ax, ay = xc + r_sin, yc - r_cos
+    ys = np.empty((below.size + 1, ax.size))
+    ys[0] = ay
+    np.add(ay[None, :], below[:, None], out=ys[1:])
+    return np.tile(ax, below.size + 1), ys.ravel(), ws, visible
 
 
 def _clutter_field(scene: TransverseScene) -> tuple[np.ndarray, np.ndarray]:
@@ -331,6 +369,98 @@ def _compress(scene: TransverseScene, env: np.ndarray) -> np.ndarray:
     return g.astype(np.uint8)
 
 
+#: Pixels of a chunk of frames rendered together (its arrays take ~80 bytes a pixel: ~20 MB).
+_CHUNK_PX = 1 << 18
+
+#: Most frames in a chunk.
+_CHUNK_FRAMES = 16
+
+
+def _tissue_numpy(scene: TransverseScene, unit: np.ndarray, scatterers):
+    """Filtered speckle over its RMS, (k, rows, cols) complex128, and the last frame's scatterers (numpy and scipy).
+
+    ``unit`` (k, 2, rows, cols) complex64 holds each frame's fresh scatterers
+    and noise; ``scatterers`` are the previous frame's (None: the first
+    frame's are fresh). The scatterers' recurrence runs frame by frame, the
+    rest on the whole block.
+    """
+    fresh = unit[:, 0]
+    rho = scene.speckle_correlation
+    renew = math.sqrt(1.0 - rho * rho)
+    w = fresh[0] if scatterers is None else rho * scatterers + renew * fresh[0]
+    _, sqrt_echo, _, rms = _scene_constants(scene)
+    tissue = np.empty(fresh.shape, dtype=np.result_type(sqrt_echo, w) if scene.calcifications else w.dtype)
+    renewed = renew * fresh[1:]
+    for i in range(len(fresh)):
+        if i:
+            w = rho * w + renewed[i - 1]
+        # (without the all-ones echogenicity: the same numbers, one pass fewer)
+        tissue[i] = sqrt_echo * w if scene.calcifications else w
+    total = _gaussian(tissue, scene.psf_sigma_px)
+    total /= rms
+    return total, w
+
+
+def _tissue_compiled(scene: TransverseScene, draws: np.ndarray, scatterers):
+    """:func:`_tissue_numpy` from the raw draws (k, 2, 2, rows, cols) float32, compiled (the same numbers)."""
+    k, _, _, rows, cols = draws.shape
+    rho = scene.speckle_correlation
+    w = np.empty((2, rows, cols), dtype=np.float32)
+    if scatterers is not None:
+        w[0], w[1] = scatterers.real, scatterers.imag
+    _, sqrt_echo, _, rms = _scene_constants(scene)
+    sig = scene.psf_sigma_px
+    total = np.empty((k, rows, cols), dtype=np.complex128)
+    _tissue_frames(draws, np.float32(1.0 / math.sqrt(2.0)), w, scatterers is not None, np.float32(rho),
+                   np.float32(math.sqrt(1.0 - rho * rho)), sqrt_echo, bool(scene.calcifications), _weights(sig[0]),
+                   _weights(sig[1]), 1.0 / (rms + 0.0 * 0.0), total.view(np.float64).reshape(k, rows, 2 * cols))
+    last = np.empty((rows, cols), dtype=np.complex64)
+    last.real, last.imag = w[0], w[1]
+    return total, last
+
+
+def _render_chunk(scene: TransverseScene, centres, visible: np.ndarray, rng, scatterers):
+    """Consecutive frames (uint8, (k, rows, cols)) and the last one's scatterers (complex).
+
+    The model of the module docstring for ``k`` frames at once, each term
+    computed as one frame alone would (the same operations in the same order
+    on each pixel): the random numbers of all ``k`` frames are drawn in one
+    call, in the order the frames use them (each frame's fresh scatterers,
+    then its noise). ``centres`` (k, 2) m (an array or a list of pairs);
+    ``scatterers`` are the previous frame's (None: the first frame's are
+    fresh). The compiled speckle (:mod:`._speckle`) runs once numba is loaded
+    and the previous scatterers are complex64 (or None).
+    """
+    k = len(centres)
+    shape = tuple(int(s) for s in scene.shape_px)
+    sig = scene.psf_sigma_px
+    compiled = _compiled(k * shape[0] * shape[1]) and (
+        scatterers is None or (isinstance(scatterers, np.ndarray) and scatterers.dtype == np.complex64
+                               and scatterers.shape == shape))
+    if compiled:
+        draws = rng.standard_normal((k, 2, 2, *shape), dtype=np.float32)  # as _speckle_unit(shape, rng, (k, 2)) draws
+        total, w = _tissue_compiled(scene, draws, scatterers)
+    else:
+        unit = _speckle_unit(shape, rng, lead=(k, 2))  # [:, 0] fresh scatterers, [:, 1] noise
+        total, w = _tissue_numpy(scene, unit, scatterers)
+    if scene.boundaries or scene.calcifications:
+        total += _scene_constants(scene)[0]
+    peak = _db(scene.needle_contrast_db)
+    for i in np.flatnonzero(visible > 0):
+        xs, ys, ws, vis = _needle_echo_points(scene, centres[i], float(visible[i]))
+        found = _reflector_patch(shape, xs, ys, ws, sig)
+        top = 0.0 if found is None else np.abs(found[1]).max()
+        if top > 0:
+            (r0, r1, c0, c1), patch = found
+            total[i, r0:r1, c0:c1] += patch * (vis * peak / top)
+    if compiled:
+        _add_noise(total.view(np.float64).reshape(k, shape[0], 2 * shape[1]), draws, np.float32(1.0 / math.sqrt(2.0)),
+                   np.float32(_db(scene.noise_floor_db)))
+    else:
+        total += _db(scene.noise_floor_db) * unit[:, 1]
+    return _compress(scene, np.abs(total)), w
+
+
 def transverse_frame(
     scene: TransverseScene,
     centre_m,
@@ -358,32 +488,8 @@ def transverse_frame(
     """
     rng = np.random.default_rng(rng)
     check_in_range("visible", visible, 0.0, 1.0, closed_low=True)
-    shape = tuple(int(s) for s in scene.shape_px)
-    sig = scene.psf_sigma_px
-    fresh = _speckle_unit(shape, rng)
-    if scatterers is None:
-        w = fresh
-    else:
-        rho = scene.speckle_correlation
-        w = rho * scatterers + math.sqrt(1.0 - rho * rho) * fresh
-    clutter, sqrt_echo, _, rms = _scene_constants(scene)
-    # (in place and without the all-ones echogenicity or all-zero clutter: the same numbers, fewer passes)
-    tissue = w if not scene.calcifications else sqrt_echo * w
-    total = np.empty(shape, dtype=np.complex128)
-    total.real = ndi.gaussian_filter(tissue.real, sig, output=np.float64)
-    total.imag = ndi.gaussian_filter(tissue.imag, sig, output=np.float64)
-    total /= rms
-    if scene.boundaries or scene.calcifications:
-        total += clutter
-    if visible > 0:
-        xs, ys, ws, vis = _needle_echo_points(scene, centre_m, visible)
-        found = _reflector_patch(shape, xs, ys, ws, sig)
-        top = 0.0 if found is None else np.abs(found[1]).max()
-        if top > 0:
-            (r0, r1, c0, c1), patch = found
-            total[r0:r1, c0:c1] += patch * (vis * _db(scene.needle_contrast_db) / top)
-    total += _db(scene.noise_floor_db) * _speckle_unit(shape, rng)
-    return _compress(scene, np.abs(total)), w
+    frames, w = _render_chunk(scene, [centre_m], np.array([visible], dtype=float), rng, scatterers)
+    return frames[0], w
 
 
 def transverse_sequence(
@@ -409,7 +515,9 @@ def transverse_sequence(
     if np.any((vis < 0) | (vis > 1)) or not np.all(np.isfinite(vis)):
         raise ValueError("visible must be in [0, 1]")
     frames = np.empty((len(centres), *scene.shape_px), dtype=np.uint8)
+    rows, cols = scene.shape_px
+    step = max(1, min(_CHUNK_FRAMES, _CHUNK_PX // (int(rows) * int(cols))))
     w = None
-    for i, (c, v) in enumerate(zip(centres, vis)):
-        frames[i], w = transverse_frame(scene, c, rng, float(v), w)
+    for i in range(0, len(centres), step):
+        frames[i:i + step], w = _render_chunk(scene, centres[i:i + step], vis[i:i + step], rng, w)
     return TransverseSequence(frames, centres.copy(), vis.copy(), scene.pixel_spacing_m)
