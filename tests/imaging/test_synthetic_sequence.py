@@ -238,3 +238,20 @@ def test_splat_is_add_at_in_order(n, seed, complex_):
             got = syn._splat((9, 12), xs, ys, w)
         assert got.dtype == want.dtype
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("compiled", PATHS)
+def test_a_chunk_of_many_frames_is_the_reference(compiled):
+    """The chunk renderer itself, on a block of frames in either path (numpy renders frame by frame in a sequence)."""
+    _, scene, n = list(_scenes())[2]
+    centres, vis = _path(scene, 9, 4)
+    ra, rb = np.random.default_rng(21), np.random.default_rng(21)
+    with forced(compiled):
+        first, w = syn._render_chunk(scene, centres[:4], vis[:4], ra, None, compiled)
+        rest, _ = syn._render_chunk(scene, centres[4:], vis[4:], ra, w, compiled)
+    got = np.concatenate([first, rest])
+    w = None
+    for i in range(len(centres)):
+        want, w = _ref_frame(scene, centres[i], rb, vis[i], w)
+        np.testing.assert_array_equal(got[i], want, err_msg=f"frame {i}")
+    assert ra.bit_generator.state == rb.bit_generator.state

@@ -44,11 +44,11 @@ def _speckle_unit(shape, rng, lead: tuple = ()) -> np.ndarray:
     """
     lead = tuple(lead)
     parts = rng.standard_normal((*lead, 2, *shape), dtype=np.float32)
-    parts *= np.float32(1.0 / math.sqrt(2.0))
+    unit = np.float32(1.0 / math.sqrt(2.0))
     w = np.empty((*lead, *shape), dtype=np.complex64)
     at = (slice(None),) * len(lead)
-    w.real = parts[(*at, 0)]
-    w.imag = parts[(*at, 1)]
+    np.multiply(parts[(*at, 0)], unit, out=w.real)
+    np.multiply(parts[(*at, 1)], unit, out=w.imag)
     return w
 
 
@@ -165,13 +165,22 @@ def _tissue_frames(draws, unit, w, has_prev, rho, renew, echo, has_echo, w_rows,
     ext = np.empty(cols + 2 * (w_cols.size // 2))
     zero_row = np.zeros(cols)
     for i in range(k):
+        fresh = i == 0 and not has_prev
         for p in range(2):
             for r in range(rows):
-                for c in range(cols):
-                    f = draws[i, 0, p, r, c] * unit
-                    v = f if (i == 0 and not has_prev) else rho * w[p, r, c] + renew * f
-                    w[p, r, c] = v
-                    tissue[p, r, c] = echo[r, c] * np.float64(v) if has_echo else np.float64(v)
+                d, wr, tr, er = draws[i, 0, p, r], w[p, r], tissue[p, r], echo[r]
+                if fresh:
+                    for c in range(cols):
+                        wr[c] = d[c] * unit
+                else:
+                    for c in range(cols):
+                        wr[c] = rho * wr[c] + renew * (d[c] * unit)
+                if has_echo:
+                    for c in range(cols):
+                        tr[c] = er[c] * np.float64(wr[c])
+                else:
+                    for c in range(cols):
+                        tr[c] = np.float64(wr[c])
         for r in range(rows):
             for p in range(2):
                 _rows_pass(tissue[p], r, w_rows, True, zero_row, acc[p])
@@ -271,10 +280,10 @@ def _gaussian(x: np.ndarray, sigma_px, mode: str = "reflect") -> np.ndarray:
         n = block.shape[0]
         out.real, out.imag = filtered[:n], filtered[n:]
         return out if x.ndim == 3 else out[0]
-    sig3 = (0.0, *sig)  # no filtering across frames
-    if complex_:
-        out.real = ndi.gaussian_filter(block.real, sig3, mode=mode, output=np.float64)
-        out.imag = ndi.gaussian_filter(block.imag, sig3, mode=mode, output=np.float64)
-    else:
-        ndi.gaussian_filter(block, sig3, mode=mode, output=out)
+    for k in range(block.shape[0]):  # frame by frame: scipy's lines of one frame stay in the cache
+        if complex_:
+            out[k].real = ndi.gaussian_filter(block[k].real, sig, mode=mode, output=np.float64)
+            out[k].imag = ndi.gaussian_filter(block[k].imag, sig, mode=mode, output=np.float64)
+        else:
+            ndi.gaussian_filter(block[k], sig, mode=mode, output=out[k])
     return out if x.ndim == 3 else out[0]

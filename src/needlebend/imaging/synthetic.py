@@ -34,6 +34,14 @@ partially, ``w_k = rho w_{k-1} + sqrt(1 - rho^2) w'`` (``speckle_correlation``).
 ``pymust`` (the MUST simulator) was timed for this and needs ~30 s for one
 plane-wave frame of 5000 scatterers, far too slow for tests and benchmarks.
 
+:func:`transverse_sequence` renders its frames a chunk at a time: one draw
+from the generator for the chunk (the numbers each frame would draw, in the
+same order), the scatterers' recurrence frame by frame, and once numba is
+loaded the compiled speckle filter of :mod:`._speckle` (scipy's arithmetic).
+Each frame is the one :func:`transverse_frame` alone would make, bit for bit,
+and the generator is left where frame-by-frame rendering leaves it
+(tests/imaging/test_synthetic_sequence.py holds both to the frame-by-frame model).
+
 Longitudinal images (camera behind a phantom, or a longitudinal US plane)
 --------------------------------------------------------------------------
 In :mod:`needlebend.imaging.synthetic_longitudinal` (its names are re-exported here).
@@ -216,10 +224,8 @@ def _splat(shape: tuple[int, int], xs: np.ndarray, ys: np.ndarray, weights: np.n
     if _compiled(xs.size) and xs.dtype == ys.dtype == np.float64 and weights.dtype in (np.float64, np.complex128):
         out = np.zeros(shape, dtype=dtype)
         if dtype == np.complex128:
-            re, im = np.zeros(shape), np.zeros(shape)
-            _splat_plane(xs, ys, np.ascontiguousarray(weights.real), re)
-            _splat_plane(xs, ys, np.ascontiguousarray(weights.imag), im)
-            out.real, out.imag = re, im
+            _splat_plane(xs, ys, weights.real, out.real)
+            _splat_plane(xs, ys, weights.imag, out.imag)
         else:
             _splat_plane(xs, ys, weights, out)
         return out
@@ -352,12 +358,13 @@ def _scene_constants(scene: TransverseScene):
     return (*arrays, _speckle_rms(scene.psf_sigma_px))
 
 
-def _compress(scene: TransverseScene, env: np.ndarray) -> np.ndarray:
+def _compress(scene: TransverseScene, env: np.ndarray, *, overwrite: bool = False) -> np.ndarray:
     """Log compression to uint8: round(255 clip(20 log10(max(env gain, 1e-12)) / range + grey, 0, 1)).
 
-    In place on one float64 copy (the same operations in the same order as the expression).
+    In place on one float64 copy, or on ``env`` itself with ``overwrite``
+    (the same operations in the same order as the expression).
     """
-    g = np.multiply(env, _scene_constants(scene)[2])
+    g = np.multiply(env, _scene_constants(scene)[2], out=env if overwrite else None)
     np.maximum(g, 1e-12, out=g)
     np.log10(g, out=g)
     g *= 20.0
@@ -369,7 +376,7 @@ def _compress(scene: TransverseScene, env: np.ndarray) -> np.ndarray:
     return g.astype(np.uint8)
 
 
-#: Pixels of a chunk of frames rendered together (its arrays take ~80 bytes a pixel: ~20 MB).
+#: Pixels of a chunk of frames rendered together by the compiled speckle (its arrays take ~40 bytes a pixel: ~10 MB).
 _CHUNK_PX = 1 << 18
 
 #: Most frames in a chunk.
@@ -419,7 +426,7 @@ def _tissue_compiled(scene: TransverseScene, draws: np.ndarray, scatterers):
     return total, last
 
 
-def _render_chunk(scene: TransverseScene, centres, visible: np.ndarray, rng, scatterers):
+def _render_chunk(scene: TransverseScene, centres, visible: np.ndarray, rng, scatterers, compiled: bool):
     """Consecutive frames (uint8, (k, rows, cols)) and the last one's scatterers (complex).
 
     The model of the module docstring for ``k`` frames at once, each term
@@ -428,15 +435,14 @@ def _render_chunk(scene: TransverseScene, centres, visible: np.ndarray, rng, sca
     call, in the order the frames use them (each frame's fresh scatterers,
     then its noise). ``centres`` (k, 2) m (an array or a list of pairs);
     ``scatterers`` are the previous frame's (None: the first frame's are
-    fresh). The compiled speckle (:mod:`._speckle`) runs once numba is loaded
-    and the previous scatterers are complex64 (or None).
+    fresh). ``compiled``: the compiled speckle (:mod:`._speckle`) runs,
+    where the previous scatterers are complex64 (or None).
     """
     k = len(centres)
     shape = tuple(int(s) for s in scene.shape_px)
     sig = scene.psf_sigma_px
-    compiled = _compiled(k * shape[0] * shape[1]) and (
-        scatterers is None or (isinstance(scatterers, np.ndarray) and scatterers.dtype == np.complex64
-                               and scatterers.shape == shape))
+    compiled = compiled and (scatterers is None or (isinstance(scatterers, np.ndarray)
+                                                    and scatterers.dtype == np.complex64 and scatterers.shape == shape))
     if compiled:
         draws = rng.standard_normal((k, 2, 2, *shape), dtype=np.float32)  # as _speckle_unit(shape, rng, (k, 2)) draws
         total, w = _tissue_compiled(scene, draws, scatterers)
@@ -458,7 +464,7 @@ def _render_chunk(scene: TransverseScene, centres, visible: np.ndarray, rng, sca
                    np.float32(_db(scene.noise_floor_db)))
     else:
         total += _db(scene.noise_floor_db) * unit[:, 1]
-    return _compress(scene, np.abs(total)), w
+    return _compress(scene, np.abs(total), overwrite=True), w
 
 
 def transverse_frame(
@@ -488,7 +494,9 @@ def transverse_frame(
     """
     rng = np.random.default_rng(rng)
     check_in_range("visible", visible, 0.0, 1.0, closed_low=True)
-    frames, w = _render_chunk(scene, [centre_m], np.array([visible], dtype=float), rng, scatterers)
+    rows, cols = scene.shape_px
+    frames, w = _render_chunk(scene, [centre_m], np.array([visible], dtype=float), rng, scatterers,
+                              _compiled(int(rows) * int(cols)))
     return frames[0], w
 
 
@@ -515,9 +523,12 @@ def transverse_sequence(
     if np.any((vis < 0) | (vis > 1)) or not np.all(np.isfinite(vis)):
         raise ValueError("visible must be in [0, 1]")
     frames = np.empty((len(centres), *scene.shape_px), dtype=np.uint8)
-    rows, cols = scene.shape_px
-    step = max(1, min(_CHUNK_FRAMES, _CHUNK_PX // (int(rows) * int(cols))))
-    w = None
-    for i in range(0, len(centres), step):
-        frames[i:i + step], w = _render_chunk(scene, centres[i:i + step], vis[i:i + step], rng, w)
+    pixels = int(scene.shape_px[0]) * int(scene.shape_px[1])
+    chunk = max(1, min(_CHUNK_FRAMES, _CHUNK_PX // pixels))
+    w, i = None, 0
+    while i < len(centres):
+        compiled = _compiled(chunk * pixels)  # numpy renders frame by frame (its passes stay in the cache)
+        j = min(len(centres), i + (chunk if compiled else 1))
+        frames[i:j], w = _render_chunk(scene, centres[i:j], vis[i:j], rng, w, compiled)
+        i = j
     return TransverseSequence(frames, centres.copy(), vis.copy(), scene.pixel_spacing_m)
