@@ -255,3 +255,19 @@ def test_a_chunk_of_many_frames_is_the_reference(compiled):
         want, w = _ref_frame(scene, centres[i], rb, vis[i], w)
         np.testing.assert_array_equal(got[i], want, err_msg=f"frame {i}")
     assert ra.bit_generator.state == rb.bit_generator.state
+
+
+@pytest.mark.skipif(not kernel.compiled_available(), reason="numba unavailable")
+@pytest.mark.parametrize("seed", [0, 1])
+def test_compiled_compression_is_numpys(seed):
+    """The log compression's compiled passes around numpy's log10 give numpy's grey levels, at the clips and the floor too."""
+    scene = TransverseScene(shape_px=(24, 40), attenuation_db_per_cm=3.0, dynamic_range_db=37.0, tissue_grey=0.35)
+    rng = np.random.default_rng(seed)
+    env = 10.0 ** rng.uniform(-16, 3, (3, 24, 40))  # below the 1e-12 floor, through the range, above the white clip
+    env[0, :2] = 0.0
+    env[1, 3] = np.float64(1e-12)
+    want = syn._compress(scene, env)
+    with forced(True):
+        got = syn._compress(scene, env.copy(), overwrite=True, compiled=True)
+    np.testing.assert_array_equal(got, want)
+    assert got.dtype == np.uint8 and got.min() == 0 and got.max() == 255

@@ -1,4 +1,5 @@
-"""Helpers the image generators share: decibels, unit complex speckle and its Gaussian filter.
+"""Helpers the image generators share (decibels, unit complex speckle, its Gaussian filter) and the compiled loops
+of the transverse generator.
 
 The filter :func:`_gaussian` is scipy's ``ndimage.gaussian_filter`` over a
 frame's rows and columns (truncated at 4 sigma, ``mode`` "reflect" or
@@ -6,11 +7,16 @@ frame's rows and columns (truncated at 4 sigma, ``mode`` "reflect" or
 (its response to a unit impulse), each pass sums in double precision as
 scipy's symmetric correlation does, ``x[i] w[0]`` then
 ``+ (x[i - j] + x[i + j]) w[j]`` for ``j`` from the radius down to 1, the rows
-first. The compiled loop :func:`_gaussian_frames` does the same operations in
-the same order on a block of frames with real and imaginary parts
-interleaved, so its output equals scipy's bit for bit
-(tests/imaging/test_synthetic_sequence.py checks it); it runs once numba is
-loaded (:func:`needlebend.model.kernel.active`), scipy otherwise.
+first. The compiled loops do the same operations in the same order as the
+numpy and scipy calls they stand for (no fused multiply-adds, no
+reassociation: numba without ``fastmath``), so their results equal those
+bit for bit (tests/imaging/test_synthetic_sequence.py checks it):
+:func:`_gaussian_planes` the filter, :func:`_tissue_frames` a chunk of
+frames' scatterers and filtered speckle, :func:`_add_noise` their noise,
+:func:`_splat_plane` the bilinear splat, :func:`_gain_floor` and
+:func:`_grey_levels` the log compression around numpy's ``log10``. They run
+once numba is loaded (:func:`needlebend.model.kernel.active`, or
+:func:`forced`), numpy and scipy otherwise.
 """
 
 from __future__ import annotations
@@ -103,16 +109,13 @@ def _rows_pass(src, r, w_rows, reflect, zero_row, acc):
 
 
 @jit
-def _cols_pass(acc, w_cols, reflect, ext, line):
-    """scipy's pass along one row ``acc`` (cols,) float64, into ``line``; ``ext`` (cols + 2 radius) is its work buffer."""
-    cols = acc.size
+def _cols_pass(ext, cols, w_cols, reflect, line):
+    """scipy's pass along one row, into ``line``: the row is in ``ext[radius:radius + cols]``, its ends are filled here."""
     ac = w_cols.size // 2
-    for c in range(cols):
-        ext[c + ac] = acc[c]
     if reflect:
         for c in range(1, ac + 1):
-            ext[ac - c] = acc[_fold(-c, cols)]
-            ext[ac + cols - 1 + c] = acc[_fold(cols - 1 + c, cols)]
+            ext[ac - c] = ext[ac + _fold(-c, cols)]
+            ext[ac + cols - 1 + c] = ext[ac + _fold(cols - 1 + c, cols)]
     else:
         for c in range(ac):
             ext[c] = 0.0
@@ -133,13 +136,14 @@ def _cols_pass(acc, w_cols, reflect, ext, line):
 def _gaussian_planes(x, w_rows, w_cols, reflect, out):
     """The compiled filter of :func:`_gaussian`: each plane of ``x`` (planes, rows, cols) into ``out`` (float64)."""
     planes, rows, cols = x.shape
-    acc = np.empty(cols)
-    ext = np.empty(cols + 2 * (w_cols.size // 2))
+    ac = w_cols.size // 2
+    ext = np.empty(cols + 2 * ac)
+    row = ext[ac:ac + cols]  # the rows pass writes where the columns pass reads
     zero_row = np.zeros_like(x[0, 0])
     for n in range(planes):
         for r in range(rows):
-            _rows_pass(x[n], r, w_rows, reflect, zero_row, acc)
-            _cols_pass(acc, w_cols, reflect, ext, out[n, r])
+            _rows_pass(x[n], r, w_rows, reflect, zero_row, row)
+            _cols_pass(ext, cols, w_cols, reflect, out[n, r])
 
 
 @jit
@@ -160,9 +164,10 @@ def _tissue_frames(draws, unit, w, has_prev, rho, renew, echo, has_echo, w_rows,
     k = draws.shape[0]
     rows, cols = draws.shape[3], draws.shape[4]
     tissue = np.empty((2, rows, cols))
-    acc = np.empty((2, cols))
     line = np.empty((2, cols))
-    ext = np.empty(cols + 2 * (w_cols.size // 2))
+    ac = w_cols.size // 2
+    ext = np.empty(cols + 2 * ac)
+    row = ext[ac:ac + cols]  # the rows pass writes where the columns pass reads
     zero_row = np.zeros(cols)
     for i in range(k):
         fresh = i == 0 and not has_prev
@@ -183,8 +188,8 @@ def _tissue_frames(draws, unit, w, has_prev, rho, renew, echo, has_echo, w_rows,
                         tr[c] = np.float64(wr[c])
         for r in range(rows):
             for p in range(2):
-                _rows_pass(tissue[p], r, w_rows, True, zero_row, acc[p])
-                _cols_pass(acc[p], w_cols, True, ext, line[p])
+                _rows_pass(tissue[p], r, w_rows, True, zero_row, row)
+                _cols_pass(ext, cols, w_cols, True, line[p])
             o = out[i, r]
             for c in range(cols):
                 re, im = line[0, c], line[1, c]
@@ -233,6 +238,33 @@ def _splat_plane(xs, ys, weights, out):
             else:
                 w = fy * fx
             out[r, c] += weights[i] * w
+
+
+@jit
+def _gain_floor(env, gain, floor):
+    """``env`` (k, rows, cols) = max(env gain, floor) in place, ``gain`` (rows, 1): numpy's multiply and maximum."""
+    k, rows, cols = env.shape
+    for i in range(k):
+        for r in range(rows):
+            g = gain[r, 0]
+            e = env[i, r]
+            for c in range(cols):
+                v = e[c] * g
+                e[c] = v if (v >= floor or v != v) else floor
+
+
+@jit
+def _grey_levels(db, dynamic_range, grey, out):
+    """``out`` uint8 = round(255 clip(db 20 / dynamic_range + grey, 0, 1)), numpy's operations in their order."""
+    k, rows, cols = db.shape
+    for i in range(k):
+        for r in range(rows):
+            d = db[i, r]
+            o = out[i, r]
+            for c in range(cols):
+                v = ((d[c] * 20.0) / dynamic_range) + grey
+                v = min(max(v, 0.0), 1.0)
+                o[c] = np.uint8(np.rint(v * 255.0))
 
 
 _forced: list = [None]  # None: the kernel switch decides; True / False: within forced()

@@ -61,8 +61,8 @@ import numpy as np
 from scipy import ndimage as ndi
 
 from .._checks import check_in_range, check_nonnegative, check_positive
-from ._speckle import (_add_noise, _compiled, _db, _gaussian, _speckle_rms, _speckle_unit, _splat_plane,
-                       _tissue_frames, _weights)
+from ._speckle import (_add_noise, _compiled, _db, _gain_floor, _gaussian, _grey_levels, _speckle_rms, _speckle_unit,
+                       _splat_plane, _tissue_frames, _weights)
 from .synthetic_longitudinal import (  # noqa: F401  (re-exported: the generators' one import)
     Line,
     LongitudinalScene,
@@ -358,12 +358,20 @@ def _scene_constants(scene: TransverseScene):
     return (*arrays, _speckle_rms(scene.psf_sigma_px))
 
 
-def _compress(scene: TransverseScene, env: np.ndarray, *, overwrite: bool = False) -> np.ndarray:
+def _compress(scene: TransverseScene, env: np.ndarray, *, overwrite: bool = False, compiled: bool = False) -> np.ndarray:
     """Log compression to uint8: round(255 clip(20 log10(max(env gain, 1e-12)) / range + grey, 0, 1)).
 
     In place on one float64 copy, or on ``env`` itself with ``overwrite``
-    (the same operations in the same order as the expression).
+    (the same operations in the same order as the expression); ``compiled``
+    (``env`` (k, rows, cols) float64, overwritten): the steps before and
+    after numpy's log10 in one compiled pass each (the same numbers).
     """
+    if compiled and overwrite and env.ndim == 3 and env.dtype == np.float64 and env.flags.c_contiguous:
+        _gain_floor(env, _scene_constants(scene)[2], 1e-12)
+        np.log10(env, out=env)
+        out = np.empty(env.shape, dtype=np.uint8)
+        _grey_levels(env, float(scene.dynamic_range_db), float(scene.tissue_grey), out)
+        return out
     g = np.multiply(env, _scene_constants(scene)[2], out=env if overwrite else None)
     np.maximum(g, 1e-12, out=g)
     np.log10(g, out=g)
@@ -376,11 +384,12 @@ def _compress(scene: TransverseScene, env: np.ndarray, *, overwrite: bool = Fals
     return g.astype(np.uint8)
 
 
-#: Pixels of a chunk of frames rendered together by the compiled speckle (its arrays take ~40 bytes a pixel: ~10 MB).
-_CHUNK_PX = 1 << 18
+#: Pixels of a chunk of frames rendered together by the compiled speckle (its arrays take ~40 bytes a pixel: ~5 MB;
+#: measured: 4-8 frames of 128 x 192 px render faster than 1 or 16, whose arrays leave the cache).
+_CHUNK_PX = 1 << 17
 
 #: Most frames in a chunk.
-_CHUNK_FRAMES = 16
+_CHUNK_FRAMES = 8
 
 
 def _tissue_numpy(scene: TransverseScene, unit: np.ndarray, scatterers):
@@ -464,7 +473,7 @@ def _render_chunk(scene: TransverseScene, centres, visible: np.ndarray, rng, sca
                    np.float32(_db(scene.noise_floor_db)))
     else:
         total += _db(scene.noise_floor_db) * unit[:, 1]
-    return _compress(scene, np.abs(total), overwrite=True), w
+    return _compress(scene, np.abs(total), overwrite=True, compiled=compiled), w
 
 
 def transverse_frame(
