@@ -33,8 +33,8 @@ from ..model.kernel import jit
 
 __all__: list[str] = []
 
-#: scipy's time per pixel and pass of its Gaussian filter, s (sizes the work told to the kernel switch).
-_S_PER_PIXEL_PASS = 1.3e-8
+#: scipy's time to filter one pixel of one plane (both passes), s (sizes the work told to the kernel switch).
+_S_PER_PIXEL_PLANE = 1.3e-8
 
 
 def _db(x: float) -> float:
@@ -270,11 +270,11 @@ def _grey_levels(db, dynamic_range, grey, out):
 _forced: list = [None]  # None: the kernel switch decides; True / False: within forced()
 
 
-def _compiled(pixels: int) -> bool:
-    """Whether the compiled loops run for ``pixels`` pixel planes (the work is told to the kernel switch)."""
+def _compiled(pixel_planes: int) -> bool:
+    """Whether the compiled loops run for filtering ``pixel_planes`` pixels x planes (told to the kernel switch)."""
     if _forced[0] is not None:
         return _forced[0] and _kernel.compiled_available()
-    return _kernel.active(2 * pixels * _S_PER_PIXEL_PASS * _kernel.WORK_THRESHOLD)
+    return _kernel.active(pixel_planes * _S_PER_PIXEL_PLANE * _kernel.WORK_THRESHOLD)
 
 
 @contextlib.contextmanager

@@ -58,7 +58,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage as ndi
 
 from .._checks import check_in_range, check_nonnegative, check_positive
 from ._speckle import (_add_noise, _compiled, _db, _gain_floor, _gaussian, _grey_levels, _speckle_rms, _speckle_unit,
@@ -285,8 +284,8 @@ def _normalised_reflector(shape, xs, ys, weights, sigma_px, peak) -> np.ndarray:
 def _needle_echo_shape(scene: TransverseScene):
     """What the needle echo's points share in every frame: offsets from the centre (px) and amplitudes (read-only).
 
-    (r sin t, r cos t) of the arc, the tail's row offsets k * spacing (0 for
-    the arc itself), and the amplitudes of the arc and its copies.
+    (r sin t, r cos t) of the arc, the row offsets k * spacing of the tail's
+    copies (k = 1 .. reverb_count), and the amplitudes of the arc and its copies.
     """
     h = scene.pixel_spacing_m
     r = scene.needle_radius_m / h
@@ -505,7 +504,7 @@ def transverse_frame(
     check_in_range("visible", visible, 0.0, 1.0, closed_low=True)
     rows, cols = scene.shape_px
     frames, w = _render_chunk(scene, [centre_m], np.array([visible], dtype=float), rng, scatterers,
-                              _compiled(int(rows) * int(cols)))
+                              _compiled(2 * int(rows) * int(cols)))
     return frames[0], w
 
 
@@ -536,8 +535,8 @@ def transverse_sequence(
     chunk = max(1, min(_CHUNK_FRAMES, _CHUNK_PX // pixels))
     w, i = None, 0
     while i < len(centres):
-        compiled = _compiled(chunk * pixels)  # numpy renders frame by frame (its passes stay in the cache)
-        j = min(len(centres), i + (chunk if compiled else 1))
+        compiled = _compiled(2 * pixels * min(chunk, len(centres) - i))
+        j = min(len(centres), i + (chunk if compiled else 1))  # numpy frame by frame: its passes stay in the cache
         frames[i:j], w = _render_chunk(scene, centres[i:j], vis[i:j], rng, w, compiled)
         i = j
     return TransverseSequence(frames, centres.copy(), vis.copy(), scene.pixel_spacing_m)
