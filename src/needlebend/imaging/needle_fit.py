@@ -346,11 +346,12 @@ def fit_needle(
                 model, inl = ransac_batch(u[sub], v[sub], w[sub], trials, resid, rng, entry_uv)
         if model is None or inl is None or np.count_nonzero(inl) < settings.min_inliers // step:
             break
-        idx = remaining[model.residuals(u[remaining], v[remaining]) < resid]
+        near = model.residuals(u[remaining], v[remaining]) < resid
+        idx = remaining[near]
         if idx.size < settings.min_inliers:
             break
         run = idx[_longest_run(u[idx], gap) if entry_uv is None else _run_from(u[idx], entry_uv[0], gap, lead)]
-        remaining = np.setdiff1d(remaining, idx, assume_unique=True)
+        remaining = remaining[~near]  # (idx removed, the order kept)
         if run.size < settings.min_inliers:
             continue
         refit = QuadraticModel.from_estimate(u[run], v[run]) or model

@@ -146,12 +146,9 @@ class _Geometry:
         k = int(np.clip(np.searchsorted(uu, u_mid), 0, uu.size - 1))
         if not ok[k]:
             return float(u_mid), float(u_mid)
-        lo = k
-        while lo > 0 and ok[lo - 1]:
-            lo -= 1
-        hi = k
-        while hi < uu.size - 1 and ok[hi + 1]:
-            hi += 1
+        before, after = np.flatnonzero(~ok[:k]), np.flatnonzero(~ok[k + 1 :])
+        lo = int(before[-1]) + 1 if before.size else 0  # the run of samples inside around k
+        hi = k + int(after[0]) if after.size else uu.size - 1
         return float(uu[lo]), float(uu[hi])
 
 
