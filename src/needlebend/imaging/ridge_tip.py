@@ -163,8 +163,9 @@ def side_evidence(geo, smoothed, ug, vg, nu, nv, sign: float, noise: float, leve
     """
     d = _offset(geo)
     width = max(1, int(round(2.0 * geo.rw)))
-    offsets = (0.0, -d) if sign > 0 else (0.0, -d, d)  # the centre, the side above (v grows downwards), below
-    r, c = geo.uv_to_rc(np.stack([ug + o * nu for o in offsets]), np.stack([vg + o * nv for o in offsets]))
+    offsets = np.array((0.0, -d) if sign > 0 else (0.0, -d, d))  # the centre, the side above (v grows downwards), below
+    offsets = offsets.reshape((-1,) + (1,) * np.ndim(ug))  # along a new first axis
+    r, c = geo.uv_to_rc(ug + offsets * nu, vg + offsets * nv)
     at = sign * (sample(smoothed, r, c).reshape(r.shape) - level) / noise  # one call for all: samples are pointwise
     centre = at[0]
     side = at[1] if sign > 0 else np.maximum(at[1], at[2])
@@ -173,13 +174,19 @@ def side_evidence(geo, smoothed, ug, vg, nu, nv, sign: float, noise: float, leve
                   ndi.maximum_filter1d(side, width, axis=-1, mode="nearest"))
 
 
-def _inside(geo, ug, vg, margin: float) -> np.ndarray:
-    """Samples more than ``margin`` working px inside the region."""
+def _depth(geo, ug, vg) -> np.ndarray:
+    """The region's border distance (working px) at the samples' nearest pixels; -inf off the image."""
     r, c = geo.uv_to_rc(ug, vg)
     ri, ci = np.round(r).astype(int), np.round(c).astype(int)
     ok = (ri >= 0) & (ri < geo.mask.shape[0]) & (ci >= 0) & (ci < geo.mask.shape[1])
-    ok[ok] = geo.dist[ri[ok], ci[ok]] > margin
-    return ok
+    depth = np.full(ri.shape, -np.inf)
+    depth[ok] = geo.dist[ri[ok], ci[ok]]
+    return depth
+
+
+def _inside(geo, ug, vg, margin: float) -> np.ndarray:
+    """Samples more than ``margin`` working px inside the region."""
+    return _depth(geo, ug, vg) > margin
 
 
 def background(geo, smoothed, path, sign, noise, level, needle_level):
@@ -339,14 +346,15 @@ def tip_profile(geo, smoothed, normals, model, u0, u1, sign, noise, span, interf
     foreign = (sides.side >= needle_level) | crossing | interface
     width = max(1, int(round(2.0 * geo.rw)))
     foreign = ndi.binary_closing(np.pad(foreign, width), np.ones(width, dtype=bool))[width:-width]  # one structure, not a few
-    known = ~foreign & _inside(geo, ug, vg, geo.band_w)
+    depth = _depth(geo, ug, vg)
+    known = ~foreign & (depth > geo.band_w)
     zl = z[on & known]
     shadow = _shadow(geo, smoothed, path, noise, level) if sign > 0 else None  # a dark (camera) needle casts none
     if shadow is not None:  # no cue unless the shaft shadows: parallel to the beam, a bright region, no needle
         sl = shadow[on & known & (shadow != 0.0)]
         if sl.size < 3 or float(np.median(sl)) < SHADOW_THRESHOLD:
             shadow = None
-    return TipProfile(ug, z, foreign, known, _inside(geo, ug, vg, 1.0), interface & along,
+    return TipProfile(ug, z, foreign, known, depth > 1.0, interface & along,
                       float(np.median(zl)) if zl.size >= 3 else 0.0, shadow)
 
 
