@@ -6,7 +6,8 @@ np.polyfit's own steps; :func:`needlebend.imaging.ridge_tip.side_evidence`
 samples the centre and both sides at once. Each is compared here with the
 plain per-piece (per-offset) computation it replaces, written out below, on
 random images, curves and pieces, with numpy's sampling and with the
-compiled kernels.
+compiled kernels (and the background lines with and without numpy's stacked
+least-squares gufunc).
 """
 
 from __future__ import annotations
@@ -117,6 +118,26 @@ def test_flank_lines_equal_np_polyfit(seed, radius, rows, scale):
     want = np.array([np.polyfit(t[flank], p[flank], 1) for p in prof])
     np.testing.assert_array_equal(slopes, want[:, 0])
     np.testing.assert_array_equal(icpts, want[:, 1])
+
+
+@pytest.mark.parametrize("gufunc", [True, False])
+def test_flank_lines_with_and_without_numpys_gufunc(monkeypatch, gufunc):
+    """The stacked LAPACK call and the row-by-row fallback (numpy without that private gufunc) give np.polyfit's
+    values, a NaN profile NaN as np.polyfit does."""
+    from needlebend.imaging import segment_ridge
+
+    if not gufunc:
+        monkeypatch.setattr(segment_ridge, "_GELSD", None)
+    rng = np.random.default_rng(5)
+    t = np.arange(-9.0, 9.0 + 1e-9, 0.5)
+    flank = np.abs(t) >= 6.0
+    prof = rng.normal(size=(7, t.size)).astype(np.float32)
+    prof[3, 2] = np.nan
+    slopes, icpts = _flank_lines(t[flank], prof[:, flank])
+    want = np.array([np.polyfit(t[flank], p[flank], 1) for p in prof])
+    np.testing.assert_array_equal(slopes, want[:, 0])
+    np.testing.assert_array_equal(icpts, want[:, 1])
+    assert np.isnan(slopes[3]) and np.isfinite(np.delete(slopes, 3)).all()
 
 
 def _geo(f: int, rw: float, axis: str):

@@ -72,6 +72,11 @@ from .ridge import image_noise, needle_sigmas, reduce, ridge_points, ridge_stren
 from .ridge_tip import change_point, tip_profile
 from .segment_kernel import sample
 
+try:  # numpy's LAPACK least-squares gufunc, the one np.linalg.lstsq calls (:func:`_lstsq_each`)
+    from numpy.linalg._umath_linalg import lstsq as _GELSD
+except ImportError:
+    _GELSD = None
+
 __all__ = ["RidgeCurve", "ridge_curve", "MIN_EVIDENCE", "MIN_COVERAGE"]
 
 #: Least evidence (two-sided contrast over noise) of a candidate point.
@@ -248,19 +253,46 @@ def _cross_profiles(crop, model: QuadraticModel, grids: list, t: np.ndarray, axi
     return np.concatenate(prof), np.concatenate(stretch)
 
 
+def _svd_failed(err, flag):
+    raise np.linalg.LinAlgError("SVD did not converge in Linear Least Squares")  # np.linalg.lstsq's error
+
+
+def _lstsq_each(lhs: np.ndarray, rows: np.ndarray, rcond: float) -> np.ndarray:
+    """``np.linalg.lstsq(lhs, row, rcond)[0]`` for each row of ``rows``, bit for bit: (rows, columns of lhs).
+
+    np.linalg.lstsq solves one right-hand side with numpy's LAPACK gufunc
+    (``gelsd``); called once over a stack of the same matrix, the gufunc makes
+    that very call for each row, without np.linalg.lstsq's ~8 us of Python
+    around each (and under the same floating-point error handling). It is
+    numpy's private API: where it is not there as expected, np.linalg.lstsq
+    row by row.
+    """
+    b = np.asarray(rows) + 0.0
+    if _GELSD is not None and b.ndim == 2 and b.shape[0] > 0:
+        try:
+            with np.errstate(call=_svd_failed, invalid="call", over="ignore", divide="ignore", under="ignore"):
+                x = _GELSD(np.broadcast_to(lhs, (b.shape[0],) + lhs.shape), b.astype(np.float64)[:, :, None], rcond,
+                           signature="ddd->ddid")[0]
+            return x[:, :, 0]
+        except TypeError:  # another signature
+            pass
+    return np.array([np.linalg.lstsq(lhs, y, rcond)[0] for y in b]).reshape(len(b), lhs.shape[1])
+
+
 def _flank_lines(x: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(slopes, intercepts) of ``np.polyfit(x, row, 1)`` for each row, bit for bit.
 
     np.polyfit's own steps (the column-scaled Vandermonde matrix, one
     ``lstsq`` per row with its ``rcond``), the matrix built once; a single
-    ``lstsq`` of all rows would solve them differently in the last bits.
+    ``lstsq`` of all rows as one right-hand side matrix would solve them
+    differently in the last bits.
     """
     x = np.asarray(x) + 0.0
     lhs = np.vander(x, 2)
     scale = np.sqrt((lhs * lhs).sum(axis=0))
     lhs /= scale
     rcond = len(x) * np.finfo(x.dtype).eps
-    coef = np.array([np.linalg.lstsq(lhs, np.asarray(y) + 0.0, rcond)[0] / scale for y in rows])
+    coef = _lstsq_each(lhs, rows, rcond) / scale
     return coef[:, 0], coef[:, 1]
 
 
