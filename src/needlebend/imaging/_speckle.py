@@ -147,7 +147,8 @@ def _gaussian_planes(x, w_rows, w_cols, reflect, out):
 
 
 @jit
-def _tissue_frames(draws, unit, w, has_prev, rho, renew, echo, has_echo, w_rows, w_cols, scale, out):
+def _tissue_frames(draws, unit, w, has_prev, rho, renew, echo, has_echo, w_rows, w_cols, scale, clutter, has_clutter,
+                   out):
     """Frames' filtered speckle, compiled: what :func:`needlebend.imaging.synthetic._tissue_numpy` computes.
 
     ``draws`` (k, 2, 2, rows, cols) float32: each frame's standard normals
@@ -159,7 +160,8 @@ def _tissue_frames(draws, unit, w, has_prev, rho, renew, echo, has_echo, w_rows,
     pixel, in float32: ``f = draw * unit``, ``w = rho w + renew f`` (``f``
     for a first frame); in float64: ``echo w``, scipy's two passes, and
     numpy's complex division by the real RMS, ``(re + im 0) scale`` with
-    ``scale = 1 / rms``.
+    ``scale = 1 / rms``, then (when ``has_clutter``) numpy's sum with the
+    real ``clutter`` (rows, cols), ``(re + clutter, im + 0)``.
     """
     k = draws.shape[0]
     rows, cols = draws.shape[3], draws.shape[4]
@@ -190,11 +192,15 @@ def _tissue_frames(draws, unit, w, has_prev, rho, renew, echo, has_echo, w_rows,
             for p in range(2):
                 _rows_pass(tissue[p], r, w_rows, True, zero_row, row)
                 _cols_pass(ext, cols, w_cols, True, line[p])
-            o = out[i, r]
+            o, cl = out[i, r], clutter[r]
             for c in range(cols):
                 re, im = line[0, c], line[1, c]
                 o[2 * c] = (re + im * 0.0) * scale
                 o[2 * c + 1] = (im - re * 0.0) * scale
+            if has_clutter:
+                for c in range(cols):
+                    o[2 * c] = o[2 * c] + cl[c]
+                    o[2 * c + 1] = o[2 * c + 1] + 0.0
 
 
 @jit

@@ -417,18 +417,19 @@ def _tissue_numpy(scene: TransverseScene, unit: np.ndarray, scatterers):
 
 
 def _tissue_compiled(scene: TransverseScene, draws: np.ndarray, scatterers):
-    """:func:`_tissue_numpy` from the raw draws (k, 2, 2, rows, cols) float32, compiled (the same numbers)."""
+    """:func:`_tissue_numpy` and the clutter, from the raw draws (k, 2, 2, rows, cols) float32, compiled (the same numbers)."""
     k, _, _, rows, cols = draws.shape
     rho = scene.speckle_correlation
     w = np.empty((2, rows, cols), dtype=np.float32)
     if scatterers is not None:
         w[0], w[1] = scatterers.real, scatterers.imag
-    _, sqrt_echo, _, rms = _scene_constants(scene)
+    clutter, sqrt_echo, _, rms = _scene_constants(scene)
     sig = scene.psf_sigma_px
     total = np.empty((k, rows, cols), dtype=np.complex128)
     _tissue_frames(draws, np.float32(1.0 / math.sqrt(2.0)), w, scatterers is not None, np.float32(rho),
                    np.float32(math.sqrt(1.0 - rho * rho)), sqrt_echo, bool(scene.calcifications), _weights(sig[0]),
-                   _weights(sig[1]), 1.0 / (rms + 0.0 * 0.0), total.view(np.float64).reshape(k, rows, 2 * cols))
+                   _weights(sig[1]), 1.0 / (rms + 0.0 * 0.0), clutter, bool(scene.boundaries or scene.calcifications),
+                   total.view(np.float64).reshape(k, rows, 2 * cols))
     last = np.empty((rows, cols), dtype=np.complex64)
     last.real, last.imag = w[0], w[1]
     return total, last
@@ -457,8 +458,8 @@ def _render_chunk(scene: TransverseScene, centres, visible: np.ndarray, rng, sca
     else:
         unit = _speckle_unit(shape, rng, lead=(k, 2))  # [:, 0] fresh scatterers, [:, 1] noise
         total, w = _tissue_numpy(scene, unit, scatterers)
-    if scene.boundaries or scene.calcifications:
-        total += _scene_constants(scene)[0]
+        if scene.boundaries or scene.calcifications:
+            total += _scene_constants(scene)[0]
     peak = _db(scene.needle_contrast_db)
     for i in np.flatnonzero(visible > 0):
         xs, ys, ws, vis = _needle_echo_points(scene, centres[i], float(visible[i]))
