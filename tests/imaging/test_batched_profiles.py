@@ -21,9 +21,9 @@ from hypothesis import strategies as st
 from scipy import ndimage as ndi
 
 from needlebend.imaging.needle_fit import QuadraticModel
-from needlebend.imaging.ridge_tip import side_evidence
+from needlebend.imaging.ridge_tip import _path, background, side_evidence
 from needlebend.imaging.segment_kernel import forced as kernels
-from needlebend.imaging.segment_ridge import _centre_offsets, _flank_lines
+from needlebend.imaging.segment_ridge import _centre_offsets, _flank_lines, _Geometry
 
 
 def reference_offset(crop, model, u_lo, u_hi, axis, radius_px, sign) -> float:
@@ -204,3 +204,39 @@ def test_side_evidence_of_a_float64_image_is_scipys(compiled):
         got = side_evidence(geo, smoothed, ug, vg, nu, nv, -1.0, 0.05, 0.5)
     want = reference_sides(geo, smoothed, ug, vg, nu, nv, -1.0, 0.05, 0.5)
     np.testing.assert_array_equal(got.contrast, want[0])
+
+
+def reference_background(geo, smoothed, path, sign, noise, level, needle_level):
+    """Step 2 of ridge_tip with every shifted copy sampled, also those wholly outside the region."""
+    ug, vg, nu, nv = path
+    d = (2.0 * geo.rw + max(0.5, 0.5 * geo.rw)) * geo.f
+    shifts = d * np.array([side * (3 + 2 * j) for j in range(6) for side in (1.0, -1.0)])
+    ug2, vg2 = np.broadcast_to(ug, (shifts.size, ug.size)), vg[None, :] + shifts[:, None]
+    r, c = geo.uv_to_rc(ug2, vg2)
+    ri, ci = np.round(r).astype(int), np.round(c).astype(int)
+    ok = (ri >= 0) & (ri < geo.mask.shape[0]) & (ci >= 0) & (ci < geo.mask.shape[1])
+    ok[ok] = geo.dist[ri[ok], ci[ok]] > geo.band_w + d / geo.f
+    sides = side_evidence(geo, smoothed, ug2, vg2, nu, nv, sign, noise, level)
+    vals = sides.contrast[ok & (sides.side < needle_level)]
+    if vals.size < 20:
+        return 0.0, 1.0
+    med = float(np.median(vals))
+    return med, max(1.4826 * float(np.median(np.abs(vals - med))), 1e-6)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10**6), st.floats(5.0, 90.0), st.sampled_from([1.0, -1.0]), st.booleans())
+def test_background_skips_only_copies_wholly_outside(seed, row, sign, compiled):
+    """A 96 x 760 camera-like frame, the needle anywhere from the top to the bottom: most copies leave the frame."""
+    from needlebend.imaging.longitudinal import SegmentSettings
+
+    rng = np.random.default_rng(seed)
+    img = (120 + 30 * rng.random((96, 760))).astype(np.uint8)
+    geo = _Geometry(img, np.ones(img.shape, dtype=bool), 0.2e-3, SegmentSettings(), "x")
+    smoothed = ndi.gaussian_filter(geo.work, max(0.5, 0.5 * geo.rw))
+    model = QuadraticModel((row, rng.uniform(-0.05, 0.05), rng.uniform(-5e-5, 5e-5)))
+    path = _path(geo, model, 20.0, 740.0)
+    with kernels(compiled):
+        got = background(geo, smoothed, path, sign, 3.0, 130.0, 2.0)
+        want = reference_background(geo, smoothed, path, sign, 3.0, 130.0, 2.0)
+    assert got == want

@@ -201,8 +201,9 @@ def background(geo, smoothed, path, sign, noise, level, needle_level):
     shifts = d * np.array([side * (3 + 2 * j) for j in range(BACKGROUND_COPIES) for side in (1.0, -1.0)])
     ug2, vg2 = np.broadcast_to(ug, (shifts.size, ug.size)), vg[None, :] + shifts[:, None]
     ok = _inside(geo, ug2, vg2, geo.band_w + d / geo.f)
-    sides = side_evidence(geo, smoothed, ug2, vg2, nu, nv, sign, noise, level)
-    vals = sides.contrast[ok & (sides.side < needle_level)]
+    kept = np.flatnonzero(ok.any(axis=1))  # a copy wholly outside counts for nothing (each is filtered alone)
+    sides = side_evidence(geo, smoothed, ug2[kept], vg2[kept], nu, nv, sign, noise, level)
+    vals = sides.contrast[ok[kept] & (sides.side < needle_level)]
     if vals.size < 20:
         return 0.0, 1.0
     med = float(np.median(vals))
