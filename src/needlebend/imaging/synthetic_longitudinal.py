@@ -31,7 +31,8 @@ import numpy as np
 from scipy import ndimage as ndi
 
 from .._checks import check_in_range, check_nonnegative
-from ._speckle import _db, _speckle_rms, _speckle_unit
+from ._band import nearest_vertex
+from ._speckle import _db, _gaussian, _speckle_rms, _speckle_unit
 
 __all__ = ["Line", "LongitudinalScene", "LongitudinalTruth", "needle_centreline", "longitudinal_image"]
 
@@ -163,8 +164,6 @@ def _band_coverage(shape, points: np.ndarray, half_width: float, flat_end: bool 
 
     Anti-aliased over one pixel; cut flat (perpendicular) at the last point.
     """
-    from scipy.spatial import cKDTree
-
     rows, cols = shape
     pad = half_width + 2
     c0 = max(int(np.floor(points[:, 0].min() - pad)), 0)
@@ -179,7 +178,7 @@ def _band_coverage(shape, points: np.ndarray, half_width: float, flat_end: bool 
     near = _within_rows(points, reach, c0, c1, r0, r1)
     pix = np.column_stack([gx[near], gy[near]]).astype(float)
     # the bounded query skips the pixels beyond reach that remain (dist inf, idx len(points))
-    dist, idx = cKDTree(points).query(pix, distance_upper_bound=reach)
+    dist, idx = nearest_vertex(points, pix, reach)
     cover = np.clip(half_width + 0.5 - dist, 0.0, 1.0)
     if flat_end:
         tangent = points[-1] - points[-2]
@@ -268,7 +267,7 @@ def longitudinal_image(
         np.subtract(1.0, img, out=img)
         img *= _light(shape, scene.uneven_light, 0.8)
         if scene.blur_px > 0:
-            img = ndi.gaussian_filter(img, scene.blur_px)
+            img = _gaussian(img, (scene.blur_px, scene.blur_px))  # ndi.gaussian_filter's, bit for bit
         noise = rng.standard_normal(shape)
         noise *= scene.noise
         img += noise
