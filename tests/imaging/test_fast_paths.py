@@ -381,3 +381,20 @@ def test_one_segment_call_does_not_load_numba():
     env["PYTHONPATH"] = str(src) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True, timeout=300)
     assert out.stdout.strip().splitlines()[-1] == "False"
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 10**6), st.integers(1, 700), st.integers(1, 400), st.sampled_from([2, 3]), st.booleans())
+def test_ransac_draws_equal_generator_choice(seed, n, trials, k, zeros):
+    """RANSAC's weighted draws are Generator.choice's: the same indices, the generator left in the same state."""
+    from needlebend.imaging.needle_fit import _draws
+
+    w = np.random.default_rng(seed).random(n) ** 3
+    if zeros:
+        w[: n // 2] = 0.0  # points that can never be drawn
+    p = w**2 / (w**2).sum() if (w**2).sum() > 0 else None
+    a, b = np.random.default_rng(seed + 1), np.random.default_rng(seed + 1)
+    want = a.choice(n, size=(trials, k), p=p)
+    got = _draws(b, n, (trials, k), p)
+    np.testing.assert_array_equal(got, want)
+    assert got.dtype == want.dtype and a.random() == b.random()

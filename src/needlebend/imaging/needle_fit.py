@@ -214,6 +214,20 @@ def _parabolas(u3: np.ndarray, v3: np.ndarray):
     return c0, c1, c2
 
 
+def _draws(rng, n: int, shape, p):
+    """``rng.choice(n, size=shape, p=p)``: indices drawn with replacement, index i with probability ``p[i]``.
+
+    By the inverse of the cumulative distribution, as :meth:`numpy.random.Generator.choice` itself draws (the
+    same indices and the same stream), without its checks of ``p`` (~20 us a call): ``p`` here is
+    non-negative and sums to 1 by construction; ``rng.choice`` itself where it is None or not finite.
+    """
+    if p is None or not np.isfinite(p).all():
+        return rng.choice(n, size=shape, p=p)
+    cdf = p.cumsum()
+    cdf /= cdf[-1]
+    return cdf.searchsorted(rng.random(shape), side="right")
+
+
 def ransac_batch(u, v, w, trials: int, residual_px: float, rng, entry_uv=None):
     """RANSAC for ``v = p(u)`` with all trials at once; the model of the largest summed weight of inliers.
 
@@ -234,7 +248,7 @@ def ransac_batch(u, v, w, trials: int, residual_px: float, rng, entry_uv=None):
         return None, np.zeros(n, dtype=bool)
     p = np.asarray(w, dtype=float) ** 2
     p = p / p.sum() if p.sum() > 0 else None
-    idx = rng.choice(n, size=(int(trials), k), p=p)
+    idx = _draws(rng, n, (int(trials), k), p)
     u3, v3 = u[idx], v[idx]
     if entry_uv is not None:
         u3 = np.column_stack([np.full(len(idx), float(entry_uv[0])), u3])
