@@ -23,7 +23,6 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from skimage.measure import ransac
 
 from .segment_kernel import inlier_table
 
@@ -347,6 +346,8 @@ def fit_needle(
                 keys = rng.exponential(size=remaining.size) / np.maximum(w[remaining], 1e-12)
                 sub = np.sort(remaining[np.argpartition(keys, RANSAC_POINTS)[:RANSAC_POINTS]])
             if judge is None:  # the papers' pipeline: skimage's RANSAC as before
+                from skimage.measure import ransac  # here: skimage.measure imports scipy.optimize (~0.25 s)
+
                 model, inl = ransac(
                     (u[sub], v[sub]),
                     model_class,
