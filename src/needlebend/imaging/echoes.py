@@ -16,6 +16,8 @@ import numpy as np
 from scipy import ndimage as ndi
 from skimage.exposure import rescale_intensity
 
+from . import echo_kernel as _echo_kernel
+
 
 def _stretch(roi: np.ndarray, saturate: float) -> np.ndarray:
     """imadjust-like stretch: the ``saturate`` tails clipped, mapped to [0, 1]."""
@@ -143,19 +145,31 @@ def _candidates(frame, window, r_px, settings, box, max_candidates: int = 8) -> 
     sm = ndi.uniform_filter(s, echo_box, mode="nearest")
     # maxima of the smoothed window, kept where the echo box holds candidate pixels (>= threshold)
     thr = settings.threshold
-    peaks = _local_maxima(sm, max(1, int(round(0.5 * min(r_px)))), 0.5 * thr, 3 * max_candidates)
-    if len(peaks) == 0:
-        return []
-    smax = ndi.maximum_filter(s, echo_box, mode="nearest")
-    peaks = peaks[smax[peaks[:, 0], peaks[:, 1]] >= thr][:max_candidates]
-    if len(peaks) == 0:
-        return []
-    rm = ndi.uniform_filter(roi, echo_box, mode="nearest")
     geometry = (max(1, int(round(0.2 * r_px[0]))), max(1, int(round(r_px[0]))), max(1.5, 0.25 * r_px[1]),
                 max(2, int(round(0.3 * r_px[1]))))
+    min_distance, n_peaks = max(1, int(round(0.5 * min(r_px)))), 3 * max_candidates
+    if _echo_kernel.fits(geometry) and _echo_kernel.compiled():
+        found = np.empty((max_candidates, 2), dtype=np.int64)
+        k = _echo_kernel.peaks(sm, s, min_distance, np.float32(0.5 * thr), n_peaks, box_h, box_w, np.float32(thr),
+                               max_candidates, found)
+        if k == 0:
+            return []
+        peaks = found[:k]
+        at = np.empty((k, 2))
+        _echo_kernel.echo_positions(roi, s, peaks, *geometry, np.float32(thr), at)
+        positions = at.tolist()
+    else:
+        peaks = _local_maxima(sm, min_distance, 0.5 * thr, n_peaks)
+        if len(peaks) == 0:
+            return []
+        smax = ndi.maximum_filter(s, echo_box, mode="nearest")
+        peaks = peaks[smax[peaks[:, 0], peaks[:, 1]] >= thr][:max_candidates]
+        if len(peaks) == 0:
+            return []
+        positions = [_echo_position(roi, s, py, px, thr, geometry) for py, px in peaks.tolist()]
+    rm = ndi.uniform_filter(roi, echo_box, mode="nearest")
     out = []
-    for py, px in peaks.tolist():
-        x_local, y_peak = _echo_position(roi, s, py, px, thr, geometry)
+    for (py, px), (x_local, y_peak) in zip(peaks.tolist(), positions):
         contrast = (float(rm[py, px]) - float(med)) / spread
         x, y = c0 + x_local, r0 + y_peak
         out.append(_Candidate(x, y, contrast, _tail(frame, x, y, r_px, med, spread), _patch(frame, x, y, box)))
