@@ -4,7 +4,8 @@
 climbs the column profiles on Python floats. Oracles: scikit-image's ``peak_local_max`` itself, and the
 previous implementation of ``_candidates`` kept here as ``_candidates_reference`` (the same candidates, bit for
 bit, on many frames and windows: plain speckle, boundaries, calcifications, dropouts, faint and saturated
-needles, windows at the image edges, flat windows).
+needles, windows at the image edges, flat windows), with the numpy expressions and with the compiled loops of
+``needlebend.imaging.echo_kernel`` (``compiled`` True).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from scipy import ndimage as ndi
 from skimage.exposure import rescale_intensity
 from skimage.feature import peak_local_max
 
+from needlebend.imaging.echo_kernel import forced
 from needlebend.imaging.echoes import _candidates, _local_maxima, _patch, _tail, _template_box
 from needlebend.imaging.synthetic import Boundary, Calcification, TransverseScene, transverse_sequence
 from needlebend.imaging.transverse import TrackerSettings
@@ -118,8 +120,9 @@ SCENES = [
 ]
 
 
+@pytest.mark.parametrize("compiled", [False, True])
 @pytest.mark.parametrize("k", range(len(SCENES)))
-def test_candidates_equal_the_reference_on_rendered_frames(k):
+def test_candidates_equal_the_reference_on_rendered_frames(k, compiled):
     rng = np.random.default_rng(100 + k)
     frames = _frames(k, 12, **SCENES[k])
     st = TrackerSettings()
@@ -132,15 +135,18 @@ def test_candidates_equal_the_reference_on_rendered_frames(k):
             w, h = int(rng.integers(3, 70)), int(rng.integers(3, 70))
             window = (max(c0, 0), max(r0, 0), min(c0 + w, 128), min(r0 + h, 96))
             want = _candidates_reference(frame, window, r_px, st, box)
-            _same(_candidates(frame, window, r_px, st, box), want)
+            with forced(compiled):
+                got = _candidates(frame, window, r_px, st, box)
+            _same(got, want)
             n_cands += len(want)
     assert n_cands > 50  # the windows do hold echoes
 
 
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), levels=st.sampled_from([2, 3, 8, 256]), saturate=st.sampled_from([0.0, 0.01, 0.2]),
-       threshold=st.sampled_from([0.3, 0.75, 0.95]), r=st.floats(1.0, 10.0), as_float=st.booleans())
-def test_candidates_equal_the_reference_on_random_windows(seed, levels, saturate, threshold, r, as_float):
+       threshold=st.sampled_from([0.3, 0.75, 0.95]), r=st.floats(1.0, 10.0), as_float=st.booleans(),
+       compiled=st.booleans())
+def test_candidates_equal_the_reference_on_random_windows(seed, levels, saturate, threshold, r, as_float, compiled):
     """Quantised noise (ties, plateaus, flat windows), float or uint8 frames, any settings."""
     rng = np.random.default_rng(seed)
     frame = rng.integers(0, levels, size=(40, 50)).astype(np.float64 if as_float else np.uint8)
@@ -150,7 +156,9 @@ def test_candidates_equal_the_reference_on_random_windows(seed, levels, saturate
     r_px = np.array([r, r * rng.uniform(0.5, 2.0)])
     box = _template_box(r_px)
     window = (int(rng.integers(0, 10)), int(rng.integers(0, 10)), int(rng.integers(30, 51)), int(rng.integers(25, 41)))
-    _same(_candidates(frame, window, r_px, st_, box), _candidates_reference(frame, window, r_px, st_, box))
+    with forced(compiled):
+        got = _candidates(frame, window, r_px, st_, box)
+    _same(got, _candidates_reference(frame, window, r_px, st_, box))
 
 
 @settings(max_examples=80, deadline=None)
