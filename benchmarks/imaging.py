@@ -43,7 +43,15 @@ speed, each with a naive baseline in the same run:
   checkout's ``src`` (e.g. main before a change), alternating with this one,
   as the baseline of the same run.
 
-Run: ``.venv/bin/python benchmarks/imaging.py [--quick] [--section realistic|segment-speed|camera-speed] [--reference SRC]``.
+* transverse frames of ``needlebend simulate --images`` -- :func:`~needlebend.imaging.transverse.track`
+  on 120 transverse 128 x 192 px frames of the simulator's view (gelatin and
+  biological scene, the needle moving 3 mm), called as the measurement calls
+  it: the median CPU time per frame, with the numpy expressions and with the
+  compiled loops of :mod:`needlebend.imaging.echo_kernel`; ``--reference SRC``
+  times the same frames on another checkout's ``src`` in a subprocess,
+  alternating with this one.
+
+Run: ``.venv/bin/python benchmarks/imaging.py [--quick] [--section realistic|segment-speed|camera-speed|track-speed] [--reference SRC]``.
 Medians over repeats; the figures depend on the machine (printed first).
 """
 
@@ -393,6 +401,78 @@ def print_camera_speed(repeat: int, reference: str | None) -> None:
             print(f"  speed-up, {k}: {ratio:.2f}x")
 
 
+def _track_frames(biological: bool):
+    """The 120-frame transverse sequence of the simulator's view (issue 15): frames, spacing, track's options."""
+    from needlebend.experiments.image_measurement import TransverseView
+
+    tv = TransverseView()
+    scene = tv.scene(biological)
+    ps = scene.pixel_spacing_m
+    ax, ay = np.array(tv.axis_px) * ps
+    centres = np.column_stack([ax + np.linspace(0, 3e-3, 120), np.full(120, ay)])
+    frames = transverse_sequence(scene, centres, rng=np.random.default_rng(1)).frames
+    return frames, ps, dict(start_px=tuple(tv.axis_px), origin_m=tv.origin, axis_m=(0.0, 0.0))
+
+
+def track_speed(repeat: int) -> dict:
+    """Median CPU ms per frame of track on :func:`_track_frames` (median of ``repeat`` passes), per scene and path.
+
+    The paths are "numpy" and "compiled" (:func:`needlebend.imaging.echo_kernel.forced`; "numpy" only on a
+    checkout without that module); each is warmed by one pass first.
+    """
+    try:
+        from needlebend.imaging.echo_kernel import forced
+    except ImportError:  # a checkout before the compiled loops: its numpy is the only path
+        import contextlib
+
+        paths = {"numpy": contextlib.nullcontext}
+    else:
+        paths = {"numpy": lambda: forced(False), "compiled": lambda: forced(True)}
+    out = {}
+    for scene, bio in (("gelatin", False), ("biological", True)):
+        frames, ps, options = _track_frames(bio)
+        for name, ctx in paths.items():
+            with ctx():
+                times = []
+                for _ in range(repeat + 1):
+                    t0 = time.process_time()
+                    track(frames, ps, 0.65e-3, **options)
+                    times.append((time.process_time() - t0) / len(frames))
+            out[f"{scene} {name}"] = float(np.median(times[1:])) * 1e3
+    return out
+
+
+def print_track_speed(repeat: int, reference: str | None) -> None:
+    import json
+    import os
+    import subprocess
+    import sys
+
+    runs = {"this checkout": []}
+    if reference:
+        runs["reference"] = []
+    for _ in range(3 if reference else 1):  # alternating, so that a change of load hits both
+        runs["this checkout"].append(track_speed(repeat))
+        if reference:
+            env = {**os.environ, "PYTHONPATH": os.path.abspath(reference) + os.pathsep + os.path.dirname(__file__)}
+            out = subprocess.run([sys.executable, os.path.abspath(__file__), "--track-child", str(repeat)],
+                                 env=env, check=True, capture_output=True, text=True).stdout
+            runs["reference"].append(json.loads(out.strip().splitlines()[-1]))
+    print("Transverse frames of simulate --images: track on 120 frames of 128x192 px (the simulator's view, needle")
+    print(f"moving 3 mm), CPU ms per frame (median of {repeat} passes{', 3 alternating runs' if reference else ''}):")
+    for label, rows in runs.items():
+        cells = "   ".join(f"{k} {min(r[k] for r in rows):5.3f}-{max(r[k] for r in rows):5.3f}" for k in rows[0])
+        print(f"  {label:>14}: {cells}")
+    here = {k: np.median([r[k] for r in runs["this checkout"]]) for k in runs["this checkout"][0]}
+    for scene in ("gelatin", "biological"):
+        if f"{scene} compiled" in here:
+            print(f"  speed-up, {scene}, compiled against numpy (this checkout): {here[f'{scene} numpy'] / here[f'{scene} compiled']:.2f}x")
+        if reference:
+            ref = np.median([r[f"{scene} numpy"] for r in runs["reference"]])
+            best = here.get(f"{scene} compiled", here[f"{scene} numpy"])
+            print(f"  speed-up, {scene}, against the reference's numpy: {ref / best:.2f}x")
+
+
 def print_realistic(quick: bool) -> None:
     n = 8 if quick else 40
     print(f"Realistic longitudinal B-mode: {n} frames of 640x480 px at 0.12 mm per scene (needle entering at the scan")
@@ -408,14 +488,22 @@ def print_realistic(quick: bool) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer frames and seeds (a smoke run)")
-    ap.add_argument("--section", choices=("all", "transverse", "longitudinal", "realistic", "segment-speed", "camera-speed"),
+    ap.add_argument("--section", choices=("all", "transverse", "longitudinal", "realistic", "segment-speed", "camera-speed",
+                                          "track-speed"),
                     default="all", help="segment-speed: only the realistic frame's segment timing; camera-speed: only the "
-                    "camera frames of simulate --images")
-    ap.add_argument("--reference", help="camera-speed: another checkout's src directory, timed alongside as the baseline")
+                    "camera frames of simulate --images; track-speed: only its transverse frames' tracking")
+    ap.add_argument("--reference", help="camera-speed, track-speed: another checkout's src directory, timed alongside as "
+                    "the baseline")
     ap.add_argument("--camera-child", nargs=2, metavar=("FRAMES", "REPEAT"), help=argparse.SUPPRESS)
+    ap.add_argument("--track-child", metavar="REPEAT", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.camera_child:
         _camera_speed_child(args.camera_child[0], int(args.camera_child[1]))
+        return
+    if args.track_child:
+        import json
+
+        print(json.dumps(track_speed(int(args.track_child))))
         return
     quick = args.quick
     print(machine())
@@ -425,6 +513,9 @@ def main() -> None:
         return
     if args.section == "camera-speed":
         print_camera_speed(3 if quick else 7, args.reference)
+        return
+    if args.section == "track-speed":
+        print_track_speed(3 if quick else 7, args.reference)
         return
     if args.section in ("all", "realistic"):
         print_realistic(quick)
