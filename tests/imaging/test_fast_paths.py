@@ -398,3 +398,103 @@ def test_ransac_draws_equal_generator_choice(seed, n, trials, k, zeros):
     got = _draws(b, n, (trials, k), p)
     np.testing.assert_array_equal(got, want)
     assert got.dtype == want.dtype and a.random() == b.random()
+
+
+# ------------------------------------------------------------------ compiled filters, median and ridge points
+@settings(max_examples=60, deadline=None)
+@given(st.tuples(st.integers(1, 40), st.integers(1, 40)), st.integers(0, 10**6), st.floats(0.3, 6.0),
+       st.sampled_from(["reflect", "constant"]), st.sampled_from([1.0, 255.0, 1e-3]))
+def test_compiled_gaussian_equals_scipy_float32(shape, seed, sigma, mode, scale):
+    """scipy rounds each axis' pass to the float32 output before the next: the compiled passes must as well."""
+    from needlebend.imaging.segment_kernel import gaussian
+
+    img = (np.random.default_rng(seed).random(shape) * scale).astype(np.float32)
+    ref = ndi.gaussian_filter(img, sigma, mode=mode, truncate=4.0)
+    for flag in (True, False):
+        with kernels(flag):
+            got = gaussian(img, sigma, mode)
+        assert got.dtype == ref.dtype == np.float32
+        np.testing.assert_array_equal(got.view(np.uint32), ref.view(np.uint32))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.tuples(st.integers(1, 40), st.integers(1, 40)), st.integers(0, 10**6), st.integers(1, 45))
+def test_compiled_box_deviation_equals_scipy_uniform_filter(shape, seed, size):
+    """Windows longer than the image too: scipy's reflections repeat (period twice the length)."""
+    from needlebend.imaging.segment_kernel import box_deviation
+
+    img = ndi.gaussian_filter(np.random.default_rng(seed).random(shape), 1.0).astype(np.float32)
+    ref = np.abs(img - ndi.uniform_filter(img, size))
+    for flag in (True, False):
+        with kernels(flag):
+            got = box_deviation(img, size)
+        assert got.dtype == ref.dtype
+        np.testing.assert_array_equal(got.view(np.uint32), ref.view(np.uint32))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 10**6), st.integers(1, 3000), st.sampled_from(["random", "ties", "sorted", "tiny", "nan"]))
+def test_compiled_median_equals_numpy(seed, n, kind):
+    from needlebend.imaging.segment_kernel import median
+
+    rng = np.random.default_rng(seed)
+    v = rng.random(n).astype(np.float32)
+    if kind == "ties":
+        v = rng.integers(0, 4, n).astype(np.float32)
+    elif kind == "sorted":
+        v = np.sort(v)[:: rng.choice([1, -1])].copy()
+    elif kind == "tiny":  # subnormal sums of the middle two
+        v = (rng.normal(size=n) * 1e-38).astype(np.float32)
+    elif kind == "nan":
+        v[rng.integers(0, n)] = np.nan
+    before = v.copy()
+    ref = float(np.median(v))
+    with kernels(True):
+        got = median(v)
+    assert got == ref or (np.isnan(got) and np.isnan(ref))
+    np.testing.assert_array_equal(v, before)  # the caller's values are left alone
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.tuples(st.integers(2, 40), st.integers(2, 60)), st.integers(0, 10**6), st.floats(0.6, 4.0),
+       st.sampled_from(["bright", "dark"]), st.sampled_from(["none", "random", "box"]), st.booleans())
+def test_compiled_ridge_points_equal_numpy(shape, seed, radius, polarity, valid_kind, numpy_radius):
+    """Centres, their normals' samples and evidence; a numpy float radius makes numpy form d * n in double."""
+    rng = np.random.default_rng(seed)
+    img = ndi.gaussian_filter(rng.random(shape), rng.uniform(0.5, 2.0)).astype(np.float32)
+    img[: shape[0] // 4] = img[0, 0]
+    valid = None
+    if valid_kind == "random":
+        valid = rng.random(shape) < 0.7
+    elif valid_kind == "box":
+        valid = np.zeros(shape, dtype=bool)
+        valid[1:-1, 2:-2] = True
+    r = np.float64(radius) if numpy_radius else float(radius)
+    out = []
+    for flag in (False, True):
+        with kernels(flag):
+            p = ridge.ridge_points(img, r, polarity, valid, min_evidence=0.2)
+        out.append(p)
+    a, b = out
+    for x, y in ((a.rows, b.rows), (a.cols, b.cols), (a.evidence, b.evidence)):
+        assert x.dtype == y.dtype
+        np.testing.assert_array_equal(x, y)
+    assert a.noise == b.noise
+
+
+def test_compiled_ridge_points_with_nan_normals_fall_back_to_numpy():
+    rng = np.random.default_rng(3)
+    img = ndi.gaussian_filter(rng.random((20, 30)), 1.0).astype(np.float32)
+    img[10] += 2.0  # a bright line: centres along row 10
+    strength = ridge.ridge_strength(img, ridge.needle_sigmas(1.5), ("bright",))["bright"]
+    nr = strength[1].copy()
+    nr[10, 10:20] = np.nan
+    assert (strength[0][10, 10:20] > 0).all()
+    smoothed = ndi.gaussian_filter(img, 0.75)
+    got = []
+    for flag in (False, True):
+        with kernels(flag):
+            got.append(ridge.ridge_points(img, 1.5, "bright", None, 0.0, 0.1, smoothed=smoothed,
+                                          strength=(strength[0], nr, strength[2])))
+    np.testing.assert_array_equal(got[0].rows, got[1].rows)
+    np.testing.assert_array_equal(got[0].evidence, got[1].evidence)

@@ -176,7 +176,7 @@ def _ridge_strength_compiled(img, sigmas, polarities) -> dict:
     """:func:`ridge_strength` with the per-pixel work in :mod:`.segment_kernel` (the same values)."""
     best = {pol: np.zeros((5,) + img.shape, dtype=np.float32) for pol in polarities}
     for s in sigmas:
-        smooth = ndi.gaussian_filter(img, s, mode="constant", cval=0.0, truncate=4.0)
+        smooth = _sk.gaussian(img, s, mode="constant")
         _sk.scale_update(smooth, np.float32(s * s), best)
     return {pol: (best[pol][0], *_sk.normals(best[pol])) for pol in polarities}
 
@@ -193,9 +193,12 @@ def _direction(nr: np.ndarray, nc: np.ndarray) -> np.ndarray:
     return np.rint(angle / np.float32(np.pi / 4)).astype(np.int8) & 3
 
 
-def _ridge_centres(strength: np.ndarray, nr: np.ndarray, nc: np.ndarray) -> np.ndarray:
-    """Pixels where ``strength`` is > 0 and not below its two neighbours across the line (4 directions)."""
-    q = _direction(nr, nc)
+def _ridge_centres(strength: np.ndarray, nr: np.ndarray, nc: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
+    """Pixels where ``strength`` is > 0 and not below its two neighbours across the line (4 directions).
+
+    ``q``: :func:`_direction` of the normal, when already computed.
+    """
+    q = _direction(nr, nc) if q is None else q
     p = np.pad(strength, 1, mode="constant")
     c = p[1:-1, 1:-1]
     keep = np.zeros(strength.shape, dtype=bool)
@@ -220,7 +223,7 @@ class RidgePoints:
 def image_noise(smoothed: np.ndarray, radius_px: float, mask: np.ndarray | None = None) -> float:
     """1.4826 x the median |I_s - local mean| (box of 8 needle radii) inside ``mask``: the contrast of nothing."""
     size = max(3, int(round(8 * radius_px)) | 1)
-    dev = np.abs(smoothed - ndi.uniform_filter(smoothed, size))
+    dev = _sk.box_deviation(smoothed, size)  # np.abs(smoothed - ndi.uniform_filter(smoothed, size))
     if mask is not None:
         half = size // 2
         if mask.all():  # a rectangle cut to its box: the windows inside it are a box too
@@ -228,8 +231,8 @@ def image_noise(smoothed: np.ndarray, radius_px: float, mask: np.ndarray | None 
         else:
             inside = dev[ndi.minimum_filter(mask.view(np.uint8), size, mode="constant").view(bool)]  # windows inside
         if inside.size > 16:
-            return max(1.4826 * float(np.median(inside)), 1e-6)
-    return max(1.4826 * float(np.median(dev[::2, ::2])), 1e-6)
+            return max(1.4826 * _sk.median(inside), 1e-6)  # float(np.median(inside))
+    return max(1.4826 * _sk.median(dev[::2, ::2]), 1e-6)
 
 
 def ridge_points(
@@ -253,20 +256,27 @@ def ridge_points(
     if strength is None:
         strength = ridge_strength(work, needle_sigmas(radius_px), (polarity,))[polarity]
     strength, nr, nc = strength
-    centres = _ridge_centres(strength, nr, nc)
-    if valid is not None:
-        centres &= valid
-    rr, cc = np.nonzero(centres)
     smooth_sigma = max(0.5, 0.5 * radius_px)
     if smoothed is None:
-        smoothed = ndi.gaussian_filter(work, smooth_sigma)
+        smoothed = _sk.gaussian(work, smooth_sigma)  # ndi.gaussian_filter(work, smooth_sigma)
     if noise is None:
         noise = image_noise(smoothed, radius_px, valid)
+    d = 2.0 * radius_px + smooth_sigma
+    q = _direction(nr, nc)
+    found = _sk.centre_samples(strength, q, valid, smoothed, nr, nc, d)  # compiled, or None
+    if found is not None:
+        rr, cc, vals = found
+    else:
+        centres = _ridge_centres(strength, nr, nc, q)
+        if valid is not None:
+            centres &= valid
+        rr, cc = np.nonzero(centres)
     if rr.size == 0:
         return RidgePoints(rr.astype(float), cc.astype(float), np.empty(0), noise)
-    d = 2.0 * radius_px + smooth_sigma
-    n_r, n_c = nr[rr, cc], nc[rr, cc]
-    vals = _sk.sample(smoothed, np.r_[rr, rr + d * n_r, rr - d * n_r], np.r_[cc, cc + d * n_c, cc - d * n_c]).reshape(3, rr.size)
+    if found is None:
+        n_r, n_c = nr[rr, cc], nc[rr, cc]
+        vals = _sk.sample(smoothed, np.r_[rr, rr + d * n_r, rr - d * n_r],
+                          np.r_[cc, cc + d * n_c, cc - d * n_c]).reshape(3, rr.size)
     sign = 1.0 if polarity == "bright" else -1.0
     contrast = np.minimum(sign * (vals[0] - vals[1]), sign * (vals[0] - vals[2]))
     ev = contrast / noise

@@ -36,13 +36,25 @@ import numpy as np
 from ..model import kernel as _kernel
 from ..model.kernel import jit
 
-__all__ = ["compiled", "forced", "scale_update", "normals", "sample", "inlier_table"]
+__all__ = ["compiled", "forced", "gaussian", "box_deviation", "median", "centre_samples", "scale_update", "normals", "sample", "inlier_table"]
 
 #: numpy's float32 work per element of the inlier table, s (sizes the tally).
 _S_PER_ELEMENT = 3e-9
 
 #: scipy's time per bilinear sample, s (sizes the tally).
 _S_PER_SAMPLE = 5e-8
+
+#: scipy's time per pixel of a float32 Gaussian filter (both passes), s (sizes the tally).
+_S_PER_GAUSS_PIXEL = 1.3e-8
+
+#: scipy's and numpy's time per pixel of :func:`box_deviation`, s (sizes the tally).
+_S_PER_BOX_PIXEL = 1.2e-8
+
+#: numpy's time per element of a median, s (sizes the tally).
+_S_PER_MEDIAN_ELEMENT = 8e-9
+
+#: numpy's and scipy's time per pixel of :func:`centre_samples`, s (sizes the tally).
+_S_PER_CENTRE_PIXEL = 2e-8
 
 #: Elements per block of the numpy inlier table (two float32 temporaries of this size fit in the L2 cache).
 _CHUNK = 32768
@@ -77,6 +89,145 @@ def forced(flag: bool):
         yield
     finally:
         _forced[0] = saved
+
+
+# ------------------------------------------------------------------ filters
+def gaussian(image: np.ndarray, sigma: float, mode: str = "reflect") -> np.ndarray:
+    """``scipy.ndimage.gaussian_filter(image, sigma, mode=mode, cval=0, truncate=4)`` of a 2-D image, bit for bit.
+
+    For float32 images (``mode`` "reflect" or "constant") compiled: the
+    compiled filter of :mod:`._speckle` (scipy's weights and double sums)
+    run one axis at a time, each pass rounded to float32 as scipy stores it
+    into its float32 output before the next axis (the other axis' weights
+    a single 1, which changes no bit); scipy itself otherwise.
+    """
+    from scipy import ndimage as ndi
+
+    img = np.asarray(image)
+    s = float(sigma)
+    if (img.ndim == 2 and img.dtype == np.float32 and mode in ("reflect", "constant") and s > 1e-15
+            and compiled(img.size, _S_PER_GAUSS_PIXEL)):
+        from ._speckle import _gaussian_planes, _weights
+
+        w, one = _weights(s), np.ones(1)
+        reflect = mode == "reflect"
+        plane = np.empty((1,) + img.shape)
+        _gaussian_planes(np.ascontiguousarray(img)[None], w, one, reflect, plane)  # along the rows (axis 0)
+        rows = plane.astype(np.float32)
+        _gaussian_planes(rows, one, w, reflect, plane)  # along the columns (axis 1)
+        return plane[0].astype(np.float32)
+    return ndi.gaussian_filter(img, s, mode=mode, cval=0.0, truncate=4.0)
+
+
+@jit
+def _mirror(i, n):
+    """scipy's "reflect" extension: the index in [0, n) that index ``i`` stands for (period 2n)."""
+    p = 2 * n
+    i = i % p
+    return p - 1 - i if i >= n else i
+
+
+@jit
+def _box_deviation(img, size, tmp, out):
+    # scipy's uniform_filter1d per axis (rows first; mode "reflect"): a running double sum over the extended
+    # line, the first window summed from 0, then += (entering - leaving); each mean = sum / size stored as
+    # float32; then numpy's float32 |img - mean|
+    rows, cols = img.shape
+    h = size // 2
+    acc = np.zeros(cols)
+    for k in range(size):
+        r = _mirror(k - h, rows)
+        for c in range(cols):
+            acc[c] += np.float64(img[r, c])
+    for c in range(cols):
+        tmp[0, c] = np.float32(acc[c] / size)
+    for i in range(1, rows):
+        enter, leave = _mirror(i - 1 + size - h, rows), _mirror(i - 1 - h, rows)
+        for c in range(cols):
+            acc[c] += np.float64(img[enter, c]) - np.float64(img[leave, c])
+            tmp[i, c] = np.float32(acc[c] / size)
+    ext = np.empty((rows, cols + size - 1))  # the rows extended: ext[:, k] is column k - h
+    for i in range(rows):
+        for k in range(cols + size - 1):
+            ext[i, k] = np.float64(tmp[i, _mirror(k - h, cols)])
+    t = np.zeros(rows)  # the rows' running sums side by side (each still summed in its own order)
+    for k in range(size):
+        for i in range(rows):
+            t[i] += ext[i, k]
+    for i in range(rows):
+        out[i, 0] = abs(img[i, 0] - np.float32(t[i] / size))
+    for c in range(1, cols):
+        for i in range(rows):
+            t[i] += ext[i, c - 1 + size] - ext[i, c - 1]
+            out[i, c] = abs(img[i, c] - np.float32(t[i] / size))
+
+
+def box_deviation(image: np.ndarray, size: int) -> np.ndarray:
+    """``np.abs(image - scipy.ndimage.uniform_filter(image, size))`` of a 2-D image, bit for bit.
+
+    Compiled for float32 images (scipy's running double sums, rows then
+    columns, each rounded to float32 as scipy stores it); numpy and scipy otherwise.
+    """
+    img = np.asarray(image)
+    size = int(size)
+    if img.ndim == 2 and img.dtype == np.float32 and size >= 1 and compiled(img.size, _S_PER_BOX_PIXEL):
+        img = np.ascontiguousarray(img)
+        tmp, out = np.empty_like(img), np.empty_like(img)
+        _box_deviation(img, size, tmp, out)
+        return out
+    from scipy import ndimage as ndi
+
+    return np.abs(img - ndi.uniform_filter(img, size))
+
+
+@jit
+def _median_of(a):
+    """numpy's median of the float32 values ``a`` (reordered in place; NaN if any is NaN), as float32.
+
+    The middle order statistics by a quickselect (their values do not depend
+    on how they are found), then numpy's mean of the middle two for an even
+    count: their float32 sum halved.
+    """
+    n = a.size
+    for x in a:
+        if x != x:
+            return np.float32(np.nan)
+    k = n // 2
+    lo, hi = 0, n - 1
+    while lo < hi:
+        x, y, z = a[lo], a[(lo + hi) // 2], a[hi]
+        pivot = max(min(x, y), min(max(x, y), z))  # the median of three
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    upper = a[k]  # everything before index k is <= it
+    if n % 2:
+        return upper
+    lower = a[0]
+    for m in range(1, k):
+        lower = max(lower, a[m])
+    return (lower + upper) / np.float32(2.0)
+
+
+def median(values: np.ndarray) -> float:
+    """``float(np.median(values))`` of a float32 array, compiled (~5x faster); numpy otherwise."""
+    v = np.asarray(values)
+    if v.dtype == np.float32 and v.size > 0 and compiled(v.size, _S_PER_MEDIAN_ELEMENT):
+        return float(_median_of(v.ravel().copy()))
+    return float(np.median(v))
 
 
 # ------------------------------------------------------------------ ridge measure
@@ -195,26 +346,30 @@ def _nearest_index(i, n):
 
 
 @jit
-def _bilinear(img, rows, cols, out):
+def _bilinear_at(img, r, c):
     # scipy's order-1 spline in mode "nearest": the weights from the coordinate itself (not clamped: a
     # point beyond the edge weighs the edge pixel twice), the two neighbours' indices clamped to the image
     n_r, n_c = img.shape
+    fr, fc = np.floor(r), np.floor(c)
+    a0 = 1.0 - (r - fr)  # spline weights of order 1: 1 - x, then 1 minus that
+    a1 = 1.0 - a0
+    b0 = 1.0 - (c - fc)
+    b1 = 1.0 - b0
+    lo_r, lo_c = min(max(fr, -1.0), np.float64(n_r)), min(max(fc, -1.0), np.float64(n_c))  # int-safe
+    i0, j0 = _nearest_index(int(lo_r), n_r), _nearest_index(int(lo_c), n_c)
+    i1, j1 = _nearest_index(int(lo_r) + 1, n_r), _nearest_index(int(lo_c) + 1, n_c)
+    t = 0.0
+    t += (np.float64(img[i0, j0]) * a0) * b0  # the corners in scipy's order, the weights row then column
+    t += (np.float64(img[i0, j1]) * a0) * b1
+    t += (np.float64(img[i1, j0]) * a1) * b0
+    t += (np.float64(img[i1, j1]) * a1) * b1
+    return t
+
+
+@jit
+def _bilinear(img, rows, cols, out):
     for k in range(rows.size):
-        r, c = rows[k], cols[k]
-        fr, fc = np.floor(r), np.floor(c)
-        a0 = 1.0 - (r - fr)  # spline weights of order 1: 1 - x, then 1 minus that
-        a1 = 1.0 - a0
-        b0 = 1.0 - (c - fc)
-        b1 = 1.0 - b0
-        lo_r, lo_c = min(max(fr, -1.0), np.float64(n_r)), min(max(fc, -1.0), np.float64(n_c))  # int-safe
-        i0, j0 = _nearest_index(int(lo_r), n_r), _nearest_index(int(lo_c), n_c)
-        i1, j1 = _nearest_index(int(lo_r) + 1, n_r), _nearest_index(int(lo_c) + 1, n_c)
-        t = 0.0
-        t += (np.float64(img[i0, j0]) * a0) * b0  # the corners in scipy's order, the weights row then column
-        t += (np.float64(img[i0, j1]) * a0) * b1
-        t += (np.float64(img[i1, j0]) * a1) * b0
-        t += (np.float64(img[i1, j1]) * a1) * b1
-        out[k] = t
+        out[k] = _bilinear_at(img, rows[k], cols[k])
 
 
 def sample(image: np.ndarray, rows, cols) -> np.ndarray:
@@ -233,6 +388,73 @@ def sample(image: np.ndarray, rows, cols) -> np.ndarray:
     from scipy import ndimage as ndi
 
     return ndi.map_coordinates(image, np.stack([rows, cols]), order=1, mode="nearest")
+
+
+# ------------------------------------------------------------------ ridge centres and their contrast samples
+@jit
+def _centre_samples(strength, q, valid, has_valid, smoothed, nr, nc, d, d_single, rr, cc, vals):
+    """The compiled :func:`centre_samples`; returns the number of centres (-1 at a non-finite sample point)."""
+    rows, cols = strength.shape
+    zero = np.float32(0.0)
+    d32 = np.float32(d)
+    n = 0
+    for i in range(rows):
+        for j in range(cols):
+            s = strength[i, j]
+            if not s > zero or (has_valid and not valid[i, j]):
+                continue
+            k = q[i, j]
+            if k < 0 or k > 3:  # (a NaN normal's direction: numpy's test of each of the 4 fails)
+                continue
+            dr, dc = (0, 1) if k == 0 else ((1, 1) if k == 1 else ((1, 0) if k == 2 else (1, -1)))
+            ia, ja, ib, jb = i + dr, j + dc, i - dr, j - dc
+            a = strength[ia, ja] if (0 <= ia < rows and 0 <= ja < cols) else zero  # np.pad's zeros outside
+            b = strength[ib, jb] if (0 <= ib < rows and 0 <= jb < cols) else zero
+            if not (s >= a and s >= b):
+                continue
+            if d_single:  # numpy's float32 product d * n (a Python float d), then int + float32 in double
+                o_r, o_c = np.float64(d32 * nr[i, j]), np.float64(d32 * nc[i, j])
+            else:
+                o_r, o_c = d * np.float64(nr[i, j]), d * np.float64(nc[i, j])
+            fi, fj = np.float64(i), np.float64(j)
+            r1, c1, r2, c2 = fi + o_r, fj + o_c, fi - o_r, fj - o_c
+            if not (np.isfinite(r1) and np.isfinite(c1) and np.isfinite(r2) and np.isfinite(c2)):
+                return -1
+            rr[n], cc[n] = i, j
+            vals[0, n] = _bilinear_at(smoothed, fi, fj)
+            vals[1, n] = _bilinear_at(smoothed, r1, c1)
+            vals[2, n] = _bilinear_at(smoothed, r2, c2)
+            n += 1
+    return n
+
+
+def centre_samples(strength, q, valid, smoothed, nr, nc, d):
+    """The ridge centres and the smoothed image at them and ``d`` along their normal either way, or None.
+
+    What :func:`.ridge.ridge_points` does in numpy: the centres of
+    :func:`.ridge._ridge_centres` (direction ``q``) inside ``valid`` (None:
+    everywhere), ``rr, cc = np.nonzero(centres)``, and
+    :func:`sample` of ``smoothed`` at ``(rr, cc)``, ``(rr, cc) + d n`` and
+    ``(rr, cc) - d n`` (``d * n`` in float32 when numpy forms it so, for a
+    Python float ``d``). Returns ``(rr, cc, vals)`` (vals (3, n) float32),
+    or None where the compiled kernels do not run (then numpy's way applies).
+    """
+    arrays = (strength, nr, nc, smoothed)
+    if not (all(a.ndim == 2 and a.dtype == np.float32 and a.shape == strength.shape for a in arrays)
+            and (valid is None or (valid.dtype == np.bool_ and valid.shape == strength.shape))
+            and compiled(strength.size, _S_PER_CENTRE_PIXEL)):
+        return None
+    size = strength.size
+    rr, cc = np.empty(size, dtype=np.intp), np.empty(size, dtype=np.intp)
+    vals = np.empty((3, size), dtype=np.float32)
+    d_single = np.result_type(d, np.float32) == np.float32
+    has_valid = valid is not None
+    n = _centre_samples(*(np.ascontiguousarray(a) for a in (strength, q)),
+                        np.ascontiguousarray(valid) if has_valid else np.ones((1, 1), dtype=np.bool_), has_valid,
+                        *(np.ascontiguousarray(a) for a in (smoothed, nr, nc)), float(d), bool(d_single), rr, cc, vals)
+    if n < 0:
+        return None
+    return rr[:n], cc[:n], vals[:, :n]
 
 
 # ------------------------------------------------------------------ RANSAC

@@ -70,7 +70,7 @@ from .needle_fit import Curve, QuadraticModel, fit_needle
 from .region import border_distance
 from .ridge import image_noise, needle_sigmas, reduce, ridge_points, ridge_strength, work_scale
 from .ridge_tip import change_point, tip_profile
-from .segment_kernel import sample
+from .segment_kernel import gaussian, sample
 
 try:  # numpy's LAPACK least-squares gufunc, the one np.linalg.lstsq calls (:func:`_lstsq_each`)
     from numpy.linalg._umath_linalg import lstsq as _GELSD
@@ -413,7 +413,7 @@ def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, setting
     from .longitudinal import NoNeedle
 
     geo = _Geometry(img, mask, h, settings, axis)  # reduce() sums integer frames exactly
-    smoothed = ndi.gaussian_filter(geo.work, max(0.5, 0.5 * geo.rw))
+    smoothed = gaussian(geo.work, max(0.5, 0.5 * geo.rw))  # ndi.gaussian_filter's, bit for bit
     noise = image_noise(smoothed, geo.rw, geo.mask)
     tries = ("dark", "bright") if polarity == "auto" else (polarity,)
     resid = max(float(settings.residual_px), 0.8 * geo.f)
