@@ -493,7 +493,7 @@ def test_compiled_ridge_points_with_nan_normals_fall_back_to_numpy():
     smoothed = ndi.gaussian_filter(img, 0.75)
     got = []
     for flag in (False, True):
-        with kernels(flag):
+        with kernels(flag), np.errstate(invalid="ignore"):  # (numpy's int8 cast of a NaN direction)
             got.append(ridge.ridge_points(img, 1.5, "bright", None, 0.0, 0.1, smoothed=smoothed,
                                           strength=(strength[0], nr, strength[2])))
     np.testing.assert_array_equal(got[0].rows, got[1].rows)
