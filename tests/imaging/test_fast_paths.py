@@ -498,3 +498,32 @@ def test_compiled_ridge_points_with_nan_normals_fall_back_to_numpy():
                                           strength=(strength[0], nr, strength[2])))
     np.testing.assert_array_equal(got[0].rows, got[1].rows)
     np.testing.assert_array_equal(got[0].evidence, got[1].evidence)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 10**6), st.integers(1, 300), st.sampled_from(["spread", "repeated", "one", "int"]), st.booleans())
+def test_polyfit2_equals_numpy_polyfit(seed, n, kind, weighted):
+    """The quadratic least squares of the needle fits: numpy's polyfit's bits, and its RankWarning."""
+    import warnings
+
+    from needlebend.imaging.needle_fit import polyfit2
+
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-300, 300, n)
+    if kind == "repeated":  # two or three distinct abscissae: rank deficient
+        x = rng.choice(rng.uniform(-300, 300, 3), n)
+    elif kind == "one":
+        x = np.full(n, 3.0)
+    elif kind == "int":
+        x = rng.integers(0, 760, n)
+    y = rng.normal(size=n) * 100
+    w = np.sqrt(rng.random(n) * 10) if weighted else None
+    got, want = [], []
+    for fn, out in ((lambda: np.polynomial.polynomial.polyfit(x, y, 2, w=w), want), (lambda: polyfit2(x, y, w=w), got)):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            out.append(fn())
+        out.append([c.category for c in caught])
+    assert got[1] == want[1]
+    assert got[0].dtype == want[0].dtype
+    np.testing.assert_array_equal(got[0].view(np.uint64), want[0].view(np.uint64))

@@ -26,11 +26,56 @@ import numpy as np
 
 from .segment_kernel import inlier_table
 
-__all__ = ["QuadraticModel", "Curve", "fit_needle", "arc_length_tip", "arc_table", "border_margin",
+try:  # numpy's LAPACK least-squares gufunc, the one np.linalg.lstsq calls (:func:`polyfit2`)
+    from numpy.linalg._umath_linalg import lstsq as _GELSD
+except ImportError:
+    _GELSD = None
+
+__all__ = ["polyfit2", "QuadraticModel", "Curve", "fit_needle", "arc_length_tip", "arc_table", "border_margin",
            "RANSAC_POINTS", "STOP_PROBABILITY"]
 
 
 # ------------------------------------------------------------------ model
+def _svd_failed(err, flag):
+    raise np.linalg.LinAlgError("SVD did not converge in Linear Least Squares")  # np.linalg.lstsq's error
+
+
+def polyfit2(x, y, w=None) -> np.ndarray:
+    """``np.polynomial.polynomial.polyfit(x, y, 2, w=w)`` of 1-D ``x`` and ``y``, bit for bit, at a third of its cost.
+
+    Its own steps without its Python around them: the Vandermonde matrix as
+    ``polyvander`` forms it, weighted, its rows scaled by their norms, and
+    the one LAPACK call (``gelsd``, numpy's gufunc) that ``np.linalg.lstsq``
+    makes with the same ``rcond`` and floating-point error handling; its
+    RankWarning too. Anything else (2-D ``y``, mismatched lengths, no gufunc)
+    goes to numpy's polyfit.
+    """
+    x = np.asarray(x) + 0.0
+    y = np.asarray(y) + 0.0
+    if w is not None:
+        w = np.asarray(w) + 0.0
+    if (_GELSD is None or x.ndim != 1 or x.size == 0 or y.shape != x.shape or x.dtype != np.float64
+            or y.dtype != np.float64 or (w is not None and (w.shape != x.shape or w.dtype != np.float64))):
+        return np.polynomial.polynomial.polyfit(x, y, 2, w=w)
+    lhs = np.empty((3, x.size))
+    lhs[0] = x * 0 + 1
+    lhs[1] = x
+    lhs[2] = lhs[1] * x
+    rhs = y
+    if w is not None:
+        lhs = lhs * w
+        rhs = rhs * w
+    rcond = len(x) * np.finfo(x.dtype).eps
+    scl = np.sqrt(np.square(lhs).sum(1))
+    scl[scl == 0] = 1
+    with np.errstate(call=_svd_failed, invalid="call", over="ignore", divide="ignore", under="ignore"):
+        c, _, rank, _ = _GELSD(lhs.T / scl, rhs[:, None], rcond, signature="ddd->ddid")
+    c = c[:, 0] / scl
+    if rank != 3:
+        warnings.warn("The fit may be poorly conditioned", np.exceptions.RankWarning, stacklevel=2)
+    return c
+
+
 class QuadraticModel:
     """``y = c0 + c1 x + c2 x^2`` for :func:`skimage.measure.ransac`.
 
@@ -64,7 +109,7 @@ class QuadraticModel:
             return None
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", np.exceptions.RankWarning)
-            coef = np.polynomial.polynomial.polyfit(x, y, 2)
+            coef = polyfit2(x, y)  # np.polynomial.polynomial.polyfit(x, y, 2)
         if not np.all(np.isfinite(coef)):
             return None
         return cls(coef)

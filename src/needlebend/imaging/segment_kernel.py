@@ -146,20 +146,29 @@ def _box_deviation(img, size, tmp, out):
         for c in range(cols):
             acc[c] += np.float64(img[enter, c]) - np.float64(img[leave, c])
             tmp[i, c] = np.float32(acc[c] / size)
-    ext = np.empty((rows, cols + size - 1))  # the rows extended: ext[:, k] is column k - h
+    ext = np.empty((cols + size - 1, rows))  # the rows extended, transposed: ext[k] is column k - h
     for i in range(rows):
-        for k in range(cols + size - 1):
-            ext[i, k] = np.float64(tmp[i, _mirror(k - h, cols)])
+        for c in range(cols):
+            ext[c + h, i] = np.float64(tmp[i, c])
+        for k in range(h):  # the reflected ends
+            ext[k, i] = np.float64(tmp[i, _mirror(k - h, cols)])
+        for k in range(h + cols, cols + size - 1):
+            ext[k, i] = np.float64(tmp[i, _mirror(k - h, cols)])
     t = np.zeros(rows)  # the rows' running sums side by side (each still summed in its own order)
     for k in range(size):
         for i in range(rows):
-            t[i] += ext[i, k]
+            t[i] += ext[k, i]
+    mean = np.empty((cols, rows), dtype=np.float32)
     for i in range(rows):
-        out[i, 0] = abs(img[i, 0] - np.float32(t[i] / size))
+        mean[0, i] = np.float32(t[i] / size)
     for c in range(1, cols):
+        enter, leave = ext[c - 1 + size], ext[c - 1]
         for i in range(rows):
-            t[i] += ext[i, c - 1 + size] - ext[i, c - 1]
-            out[i, c] = abs(img[i, c] - np.float32(t[i] / size))
+            t[i] += enter[i] - leave[i]
+            mean[c, i] = np.float32(t[i] / size)
+    for i in range(rows):
+        for c in range(cols):
+            out[i, c] = abs(img[i, c] - mean[c, i])
 
 
 def box_deviation(image: np.ndarray, size: int) -> np.ndarray:

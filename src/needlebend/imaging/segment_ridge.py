@@ -66,7 +66,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage as ndi
 
-from .needle_fit import Curve, QuadraticModel, fit_needle
+from .needle_fit import Curve, QuadraticModel, fit_needle, polyfit2
 from .region import border_distance
 from .ridge import image_noise, needle_sigmas, reduce, ridge_points, ridge_strength, work_scale
 from .ridge_tip import change_point, tip_profile
@@ -386,7 +386,7 @@ def _recentred(crop, curve: Curve, axis: str, radius_px: float, sign: float, ent
     uu, vv, ww = mids[keep], model(mids[keep]) + offs[keep], np.ones(int(keep.sum()))
     if entry_uv is not None:  # the given entry is on the needle: it weighs as much as all the pieces
         uu, vv, ww = np.r_[uu, entry_uv[0]], np.r_[vv, entry_uv[1]], np.r_[ww, float(keep.sum())]
-    coef = np.polynomial.polynomial.polyfit(uu, vv, 2, w=np.sqrt(ww))
+    coef = polyfit2(uu, vv, w=np.sqrt(ww))  # np.polynomial.polynomial.polyfit(uu, vv, 2, w=...), bit for bit
     return QuadraticModel(coef) if np.all(np.isfinite(coef)) else model
 
 
