@@ -78,3 +78,28 @@ def test_tracks_equal_with_and_without_the_compiled_loops(case, monkeypatch):
         a, b = getattr(want, name), getattr(got, name)
         assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True), name
     assert 0 < want.found.sum()
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), levels=st.sampled_from([1, 2, 5, 256]), rows=st.integers(1, 70),
+       cols=st.integers(1, 70), saturate=st.sampled_from([0.0, 0.01, 0.013, 0.2]), python=st.booleans())
+def test_percentiles_of_a_uint8_window_are_numpys(seed, levels, rows, cols, saturate, python):
+    rng = np.random.default_rng(seed)
+    frame = rng.integers(0, levels, size=(80, 80)).astype(np.uint8) + np.uint8(rng.integers(0, 256 - levels + 1))
+    r0, c0 = int(rng.integers(0, 80 - rows + 1)), int(rng.integers(0, 80 - cols + 1))
+    percents = [100 * saturate, 100 * (1 - saturate), 25, 50, 75]
+    roi = frame[r0 : r0 + rows, c0 : c0 + cols].astype(np.float32)
+    got = np.empty(5)
+    fn = echo_kernel.percentiles_u8.py_func if python else echo_kernel.percentiles_u8
+    top = fn(frame, r0, r0 + rows, c0, c0 + cols, np.true_divide(percents, 100), got)
+    want = np.percentile(roi, percents)
+    assert np.array_equal(got, want) and top == roi.max()
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), box=st.tuples(st.integers(0, 30), st.integers(1, 30), st.integers(0, 30), st.integers(1, 30)))
+def test_box_sum_gives_numpys_mean(seed, box):
+    frame = np.random.default_rng(seed).integers(0, 256, size=(60, 60)).astype(np.uint8)
+    ya, h, xa, w = box
+    total = echo_kernel.box_sum_u8(frame, ya, ya + h, xa, xa + w)
+    assert float(total) / (h * w) == float(frame[ya : ya + h, xa : xa + w].mean())

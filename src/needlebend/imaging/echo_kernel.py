@@ -1,7 +1,13 @@
 """Compiled loops of the transverse tracker's candidate search (:mod:`needlebend.imaging.echoes`).
 
-Two kernels stand for the numpy calls of one search window:
+Four kernels stand for the numpy calls of one search window:
 
+* :func:`percentiles_u8` -- the window's five percentiles (stretch limits,
+  quartiles) of a uint8 frame: the order statistics counted in a histogram
+  (the values numpy's partition finds) and numpy's linear interpolation with
+  its float32 and float64 steps; :func:`box_sum_u8` -- the integer sum of a
+  uint8 box, exact, hence the same mean as numpy's float64 sum (the tail).
+  Frames of other dtypes keep numpy's percentiles and means.
 * :func:`peaks` -- :func:`~needlebend.imaging.echoes._local_maxima` of the
   smoothed window and the test that each maximum's echo box holds candidate
   pixels (the maximum filter of the stretched window, read at the maxima).
@@ -37,7 +43,7 @@ import numpy as np
 from ..model import kernel as _kernel
 from ..model.kernel import jit
 
-__all__ = ["compiled", "forced", "fits", "peaks", "echo_positions"]
+__all__ = ["compiled", "forced", "fits", "peaks", "echo_positions", "percentiles_u8", "box_sum_u8"]
 
 #: numpy's time for one window's candidate search, s (the work told to the kernel switch).
 _S_PER_WINDOW = 3e-4
@@ -259,3 +265,61 @@ def echo_positions(roi, s, pk, half_col, half_lat, band, search, thr, out):
         else:
             out[q, 0] = float(px)
         out[q, 1] = y_peak
+
+
+@jit
+def _kth(hist, k):
+    """The ``k``-th smallest (from 0) of the values counted in ``hist``."""
+    seen = 0
+    for v in range(hist.size):
+        seen += hist[v]
+        if seen > k:
+            return v
+    return hist.size - 1
+
+
+@jit
+def percentiles_u8(frame, r0, r1, c0, c1, q, out):
+    """``np.percentile(frame[r0:r1, c0:c1].astype(np.float32), 100 q)`` of a uint8 ``frame`` into ``out``; returns the maximum.
+
+    numpy's "linear" method with its arithmetic: the virtual index
+    ``(n - 1) q`` in float64, the indices above the last one sent to the last
+    (as numpy does, -1, which the weight then sees), the order statistics
+    counted instead of partitioned (the same values), and numpy's ``_lerp``:
+    ``b - a`` in float32, then ``a + (b - a) t`` or, for ``t >= 0.5``,
+    ``b - (b - a)(1 - t)`` in float64. ``q`` holds the float64 quantiles
+    ``np.true_divide(percents, 100)``.
+    """
+    hist = np.zeros(256, dtype=np.int64)
+    for r in range(r0, r1):
+        for c in range(c0, c1):
+            hist[frame[r, c]] += 1
+    n = (r1 - r0) * (c1 - c0)
+    for k in range(q.size):
+        v = np.float64(n - 1) * q[k]
+        prev = math.floor(v)
+        nxt = prev + 1.0
+        if v >= n - 1:
+            prev, nxt = -1.0, -1.0
+        if v < 0:
+            prev, nxt = 0.0, 0.0
+        i_prev, i_next = int(prev), int(nxt)
+        gamma = v - np.float64(i_prev)
+        a = np.float32(_kth(hist, i_prev if i_prev >= 0 else n - 1))
+        b = np.float32(_kth(hist, i_next if i_next >= 0 else n - 1))
+        diff = b - a
+        if gamma >= 0.5:
+            out[k] = np.float64(b) - np.float64(diff) * (1.0 - gamma)
+        else:
+            out[k] = np.float64(a) + np.float64(diff) * gamma
+    return _kth(hist, n - 1)
+
+
+@jit
+def box_sum_u8(frame, ya, yb, xa, xb):
+    """The sum of ``frame[ya:yb, xa:xb]`` (uint8) as an integer: exact, so equal to numpy's float64 sum of it."""
+    total = 0
+    for r in range(ya, yb):
+        for c in range(xa, xb):
+            total += np.int64(frame[r, c])
+    return total

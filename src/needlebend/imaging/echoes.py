@@ -51,8 +51,12 @@ def _patch(frame: np.ndarray, x: float, y: float, box) -> np.ndarray | None:
     return frame[r0:r1, c0:c1].astype(np.float32)
 
 
-def _tail(frame, x: float, y: float, r_px, med: float, spread: float) -> float:
-    """Contrast of the region 1.5–4 radii below an echo (the comet tail; a shadow is negative)."""
+def _tail(frame, x: float, y: float, r_px, med: float, spread: float, box_sum=None) -> float:
+    """Contrast of the region 1.5–4 radii below an echo (the comet tail; a shadow is negative).
+
+    ``box_sum(frame, ya, yb, xa, xb)``, when given, is the exact integer sum of an integer frame's box: its mean is
+    then the same float as numpy's.
+    """
     hw = max(1, int(round(0.6 * r_px[0])))
     ya, yb = int(round(y + 1.5 * r_px[1])), int(round(y + 4 * r_px[1])) + 1
     xa, xb = int(round(x)) - hw, int(round(x)) + hw + 1
@@ -60,6 +64,8 @@ def _tail(frame, x: float, y: float, r_px, med: float, spread: float) -> float:
     xa, xb = max(xa, 0), min(xb, frame.shape[1])
     if ya >= yb or xa >= xb:
         return 0.0
+    if box_sum is not None:
+        return (float(box_sum(frame, ya, yb, xa, xb)) / ((yb - ya) * (xb - xa)) - med) / spread
     return (float(frame[ya:yb, xa:xb].mean()) - med) / spread
 
 
@@ -136,8 +142,17 @@ def _candidates(frame, window, r_px, settings, box, max_candidates: int = 8) -> 
     if roi.shape[0] < 3 or roi.shape[1] < 3:
         return []
     sat = settings.saturate
-    lo, hi, q25, med, q75 = np.percentile(roi, [100 * sat, 100 * (1 - sat), 25, 50, 75])
-    spread = max(float(q75 - q25), 1e-6 * max(float(np.abs(roi).max()), 1.0), 1e-12)
+    compiled = _echo_kernel.compiled()
+    fast_u8 = compiled and frame.dtype == np.uint8
+    if fast_u8:
+        q = np.empty(5)
+        rows, cols = slice(r0, r1).indices(frame.shape[0])[:2], slice(c0, c1).indices(frame.shape[1])[:2]  # roi's
+        top = _echo_kernel.percentiles_u8(frame, *rows, *cols, np.true_divide([100 * sat, 100 * (1 - sat), 25, 50, 75], 100), q)
+        lo, hi, q25, med, q75 = q
+        spread = max(float(q75 - q25), 1e-6 * max(float(top), 1.0), 1e-12)
+    else:
+        lo, hi, q25, med, q75 = np.percentile(roi, [100 * sat, 100 * (1 - sat), 25, 50, 75])
+        spread = max(float(q75 - q25), 1e-6 * max(float(np.abs(roi).max()), 1.0), 1e-12)
     s = _stretched(roi, lo, hi)
     box_w = max(1, int(round(0.6 * r_px[0])))
     box_h = max(1, int(round(0.25 * r_px[1])))
@@ -148,7 +163,7 @@ def _candidates(frame, window, r_px, settings, box, max_candidates: int = 8) -> 
     geometry = (max(1, int(round(0.2 * r_px[0]))), max(1, int(round(r_px[0]))), max(1.5, 0.25 * r_px[1]),
                 max(2, int(round(0.3 * r_px[1]))))
     min_distance, n_peaks = max(1, int(round(0.5 * min(r_px)))), 3 * max_candidates
-    if _echo_kernel.fits(geometry) and _echo_kernel.compiled():
+    if compiled and _echo_kernel.fits(geometry):
         found = np.empty((max_candidates, 2), dtype=np.int64)
         k = _echo_kernel.peaks(sm, s, min_distance, np.float32(0.5 * thr), n_peaks, box_h, box_w, np.float32(thr),
                                max_candidates, found)
@@ -172,7 +187,8 @@ def _candidates(frame, window, r_px, settings, box, max_candidates: int = 8) -> 
     for (py, px), (x_local, y_peak) in zip(peaks.tolist(), positions):
         contrast = (float(rm[py, px]) - float(med)) / spread
         x, y = c0 + x_local, r0 + y_peak
-        out.append(_Candidate(x, y, contrast, _tail(frame, x, y, r_px, med, spread), _patch(frame, x, y, box)))
+        tail = _tail(frame, x, y, r_px, med, spread, _echo_kernel.box_sum_u8 if fast_u8 else None)
+        out.append(_Candidate(x, y, contrast, tail, _patch(frame, x, y, box)))
     return out
 
 
