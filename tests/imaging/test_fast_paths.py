@@ -527,3 +527,15 @@ def test_polyfit2_equals_numpy_polyfit(seed, n, kind, weighted):
     assert got[1] == want[1]
     assert got[0].dtype == want[0].dtype
     np.testing.assert_array_equal(got[0].view(np.uint64), want[0].view(np.uint64))
+
+
+def test_bilinear_sample_at_a_pixel_keeps_signed_zeros_and_nan_neighbours():
+    """The centre sample of a ridge point (whole pixel) by its known weights: the same bits as scipy's."""
+    img = np.array([[-0.0, 0.0, np.nan], [1.5, -0.0, np.inf], [2.0, -3.0, 0.0]], dtype=np.float32)
+    rows, cols = np.repeat(np.arange(3), 3), np.tile(np.arange(3), 3)
+    ref = ndi.map_coordinates(img, np.stack([rows, cols]).astype(float), order=1, mode="nearest")
+    with kernels(True):
+        from needlebend.imaging.segment_kernel import _bilinear_at_pixel
+
+        got = np.array([_bilinear_at_pixel(img, int(r), int(c)) for r, c in zip(rows, cols)], dtype=np.float32)
+    np.testing.assert_array_equal(got.view(np.uint32), ref.view(np.uint32))

@@ -376,6 +376,21 @@ def _bilinear_at(img, r, c):
 
 
 @jit
+def _bilinear_at_pixel(img, i, j):
+    """:func:`_bilinear_at` of a pixel (whole ``i, j`` inside the image): its weights 1, 0 and its indices
+    known, the same products and sums (a neighbour's weight 0 still multiplies it: -0.0, NaN)."""
+    n_r, n_c = img.shape
+    i1, j1 = min(i + 1, n_r - 1), min(j + 1, n_c - 1)
+    one, zero = 1.0, 0.0
+    t = 0.0
+    t += (np.float64(img[i, j]) * one) * one
+    t += (np.float64(img[i, j1]) * one) * zero
+    t += (np.float64(img[i1, j]) * zero) * one
+    t += (np.float64(img[i1, j1]) * zero) * zero
+    return t
+
+
+@jit
 def _bilinear(img, rows, cols, out):
     for k in range(rows.size):
         out[k] = _bilinear_at(img, rows[k], cols[k])
@@ -430,7 +445,7 @@ def _centre_samples(strength, q, valid, has_valid, smoothed, nr, nc, d, d_single
             if not (np.isfinite(r1) and np.isfinite(c1) and np.isfinite(r2) and np.isfinite(c2)):
                 return -1
             rr[n], cc[n] = i, j
-            vals[0, n] = _bilinear_at(smoothed, fi, fj)
+            vals[0, n] = _bilinear_at_pixel(smoothed, i, j)
             vals[1, n] = _bilinear_at(smoothed, r1, c1)
             vals[2, n] = _bilinear_at(smoothed, r2, c2)
             n += 1
