@@ -433,7 +433,7 @@ def test_compiled_box_deviation_equals_scipy_uniform_filter(shape, seed, size):
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.integers(0, 10**6), st.integers(1, 3000), st.sampled_from(["random", "ties", "sorted", "tiny", "nan"]))
+@given(st.integers(0, 10**6), st.integers(1, 3000), st.sampled_from(["random", "ties", "sorted", "tiny", "nan", "zeros", "negative"]))
 def test_compiled_median_equals_numpy(seed, n, kind):
     from needlebend.imaging.segment_kernel import median
 
@@ -447,6 +447,10 @@ def test_compiled_median_equals_numpy(seed, n, kind):
         v = (rng.normal(size=n) * 1e-38).astype(np.float32)
     elif kind == "nan":
         v[rng.integers(0, n)] = np.nan
+    elif kind == "zeros":  # -0.0 and 0.0: equal for numpy (the median's sign of zero may be either's)
+        v = rng.choice(np.array([-0.0, 0.0, 1.0, -2.0], dtype=np.float32), n)
+    elif kind == "negative":
+        v = (rng.normal(size=n) * 1e3).astype(np.float32)
     before = v.copy()
     ref = float(np.median(v))
     with kernels(True):

@@ -190,44 +190,54 @@ def box_deviation(image: np.ndarray, size: int) -> np.ndarray:
 
 
 @jit
-def _median_of(a):
-    """numpy's median of the float32 values ``a`` (reordered in place; NaN if any is NaN), as float32.
+def _key_float(key):
+    """The float32 of a key of :func:`_median_of`."""
+    b = key & 0x7FFFFFFF if key & 0x80000000 else (~key) & 0xFFFFFFFF
+    return np.array([b], dtype=np.int64).astype(np.uint32).view(np.float32)[0]
 
-    The middle order statistics by a quickselect (their values do not depend
-    on how they are found), then numpy's mean of the middle two for an even
-    count: their float32 sum halved.
+
+@jit
+def _median_of(a, bits):
+    """numpy's median of the float32 values ``a`` (NaN if any is NaN), as float32.
+
+    The middle order statistics by a radix select on the values' ordered
+    bit keys (12, 12 and 8 bits; an order statistic's value does not depend
+    on how it is found; -0.0 and 0.0 are equal as numpy compares them), then
+    numpy's mean of the middle two for an even count: their float32 sum halved.
+    ``bits``: ``a`` viewed as uint32.
     """
     n = a.size
-    for x in a:
+    keys = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        x = a[i]
         if x != x:
             return np.float32(np.nan)
+        b = np.int64(bits[i])  # the key orders as the floats do (-0.0 just below 0.0)
+        keys[i] = (~b) & 0xFFFFFFFF if b & 0x80000000 else b | 0x80000000
     k = n // 2
-    lo, hi = 0, n - 1
-    while lo < hi:
-        x, y, z = a[lo], a[(lo + hi) // 2], a[hi]
-        pivot = max(min(x, y), min(max(x, y), z))  # the median of three
-        i, j = lo, hi
-        while i <= j:
-            while a[i] < pivot:
-                i += 1
-            while a[j] > pivot:
-                j -= 1
-            if i <= j:
-                a[i], a[j] = a[j], a[i]
-                i += 1
-                j -= 1
-        if k <= j:
-            hi = j
-        elif k >= i:
-            lo = i
-        else:
-            break
-    upper = a[k]  # everything before index k is <= it
+    rank = k
+    prefix, fixed = 0, 0
+    for shift, width in ((20, 12), (8, 12), (0, 8)):
+        digit = (1 << width) - 1
+        counts = np.zeros(digit + 1, dtype=np.int64)
+        for key in keys:
+            if key & fixed == prefix:
+                counts[(key >> shift) & digit] += 1
+        d = 0
+        while rank >= counts[d]:
+            rank -= counts[d]
+            d += 1
+        prefix |= d << shift
+        fixed |= digit << shift
+    upper = _key_float(prefix)  # the k-th smallest (from 0)
     if n % 2:
         return upper
-    lower = a[0]
-    for m in range(1, k):
-        lower = max(lower, a[m])
+    below, lower_key = 0, -1  # the (k - 1)-th: the k-th again if k keys do not lie below it, else the largest below
+    for key in keys:
+        if key < prefix:
+            below += 1
+            lower_key = max(lower_key, key)
+    lower = upper if below < k else _key_float(lower_key)
     return (lower + upper) / np.float32(2.0)
 
 
@@ -235,7 +245,8 @@ def median(values: np.ndarray) -> float:
     """``float(np.median(values))`` of a float32 array, compiled (~5x faster); numpy otherwise."""
     v = np.asarray(values)
     if v.dtype == np.float32 and v.size > 0 and compiled(v.size, _S_PER_MEDIAN_ELEMENT):
-        return float(_median_of(v.ravel().copy()))
+        flat = np.ascontiguousarray(v).ravel()
+        return float(_median_of(flat, flat.view(np.uint32)))
     return float(np.median(v))
 
 
