@@ -543,3 +543,24 @@ def test_bilinear_sample_at_a_pixel_keeps_signed_zeros_and_nan_neighbours():
 
         got = np.array([_bilinear_at_pixel(img, int(r), int(c)) for r, c in zip(rows, cols)], dtype=np.float32)
     np.testing.assert_array_equal(got.view(np.uint32), ref.view(np.uint32))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10**6), st.integers(1, 300), st.integers(1, 700), st.floats(0.3, 5.0), st.booleans())
+def test_float_inlier_table_scores_equal_the_bool_tables(seed, trials, n, resid, compiled):
+    """RANSAC's scores from the 1.0/0.0 table: bit for bit those numpy computes from the bool table."""
+    from needlebend.imaging.segment_kernel import inlier_table
+
+    rng = np.random.default_rng(seed)
+    c0 = rng.normal(200, 80, trials).astype(np.float32)
+    c1 = rng.normal(0, 0.5, trials).astype(np.float32)
+    c2 = rng.normal(0, 2e-3, trials).astype(np.float32)
+    uu = (rng.uniform(0, 520, n) - 260).astype(np.float32)
+    vv = (c0[0] + c1[0] * uu + c2[0] * uu * uu + rng.normal(0, 3 * resid, n)).astype(np.float32)
+    w = rng.uniform(1.5, 6.0, n).astype(np.float32)
+    with kernels(compiled):
+        table = inlier_table(c0, c1, c2, uu, vv, resid)
+        floats = inlier_table(c0, c1, c2, uu, vv, resid, dtype=np.float32)
+    assert floats.dtype == np.float32
+    np.testing.assert_array_equal(floats != 0, table)
+    np.testing.assert_array_equal((floats @ w).view(np.uint32), (table @ w).view(np.uint32))

@@ -309,12 +309,13 @@ def ransac_batch(u, v, w, trials: int, residual_px: float, rng, entry_uv=None):
     uu = (np.asarray(u, dtype=float) - mu).astype(np.float32)[None, :]
     vv = np.asarray(v, dtype=np.float32)[None, :]
     # |v - p(u)| / sqrt(1 + p'(u)^2) < r  <=>  (v - p(u))^2 < r^2 (1 + p'(u)^2)
-    inl = inlier_table(c0t, c1t, c2t, uu, vv, residual_px)
+    # the table as the 1.0 / 0.0 floats numpy would cast a bool table to for the product: the same BLAS call
+    inl = inlier_table(c0t, c1t, c2t, uu, vv, residual_px, dtype=np.float32)
     score = inl @ np.asarray(w, dtype=np.float32)
     best = int(np.argmax(score))
     cb = np.flatnonzero(ok)[best]
     model = QuadraticModel((float(c0[cb]), float(c1[cb]), float(c2[cb])))
-    return model, inl[best]
+    return model, inl[best] != 0
 
 
 def fit_needle(

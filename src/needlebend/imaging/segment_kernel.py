@@ -1,4 +1,5 @@
-r"""Compiled kernels of the ridge segmentation: the ridge measure's per-pixel work and RANSAC's inlier table.
+r"""Compiled kernels of the ridge segmentation: its filters, the ridge measure's per-pixel work, the ridge
+centres' samples, the noise's median and RANSAC's inlier table.
 
 Each kernel does, pixel by pixel (or trial by point), the same float32
 operations in the same order as the numpy expressions it stands for, so its
@@ -12,6 +13,16 @@ after its first second of work; ``NEEDLEBEND_KERNEL=numba`` forces it,
 
 The kernels:
 
+:func:`gaussian`
+    scipy's Gaussian filter of a float32 image (the compiled filter of
+    :mod:`._speckle`, one axis at a time, rounded to float32 between them).
+:func:`box_deviation`
+    ``|I - uniform_filter(I)|``, scipy's running sums.
+:func:`median`
+    numpy's median of float32 values (a radix select).
+:func:`centre_samples`
+    the ridge centres (:func:`.ridge.ridge_points`) and the bilinear samples
+    of the smoothed image at them and across the line.
 :func:`scale_update`
     one scale of :func:`.ridge.ridge_strength`: the Hessian of the smoothed
     image by central differences (:func:`numpy.gradient`'s), its eigenvalues
@@ -24,7 +35,8 @@ The kernels:
 :func:`sample`
     bilinear samples of an image (scipy's ``map_coordinates`` of order 1).
 :func:`inlier_table`
-    RANSAC's trials x points table of :math:`(v - p(u))^2 < r^2 (1 + p'(u)^2)`.
+    RANSAC's trials x points table of :math:`(v - p(u))^2 < r^2 (1 + p'(u)^2)`
+    (bool, or the 1.0 / 0.0 floats of its score's matrix product).
 """
 
 from __future__ import annotations
@@ -507,17 +519,20 @@ def _inlier_table(c0, c1, c2, uu, vv, r2, out):
             out[t, j] = d * d < r2 * (one + s * s)
 
 
-def inlier_table(c0: np.ndarray, c1: np.ndarray, c2: np.ndarray, uu: np.ndarray, vv: np.ndarray, residual_px: float):
+def inlier_table(c0: np.ndarray, c1: np.ndarray, c2: np.ndarray, uu: np.ndarray, vv: np.ndarray, residual_px: float,
+                 dtype=bool):
     """(trials, points) bool: point j within ``residual_px`` of trial t's parabola (first-order normal distance).
 
     ``c0, c1, c2`` (trials,) and ``uu, vv`` (points,) float32, ``u`` centred;
     :math:`|v - p(u)| / \\sqrt{1 + p'(u)^2} < r \\iff (v - p(u))^2 < r^2 (1 + p'(u)^2)`.
+    ``dtype=np.float32``: the table as 1.0 / 0.0, the very array numpy casts a bool table to
+    in ``table @ w`` of a float32 ``w`` (written so directly by the compiled kernel).
     """
     c0, c1, c2 = (np.ascontiguousarray(c, dtype=np.float32).ravel() for c in (c0, c1, c2))
     uu, vv = (np.ascontiguousarray(a, dtype=np.float32).ravel() for a in (uu, vv))
     r2 = np.float32(residual_px * residual_px)
     if compiled(c0.size * uu.size, _S_PER_ELEMENT):
-        out = np.empty((c0.size, uu.size), dtype=bool)
+        out = np.empty((c0.size, uu.size), dtype=np.float32 if dtype == np.float32 else bool)
         _inlier_table(c0, c1, c2, uu, vv, r2, out)
         return out
     c0t, c1t, c2t, u, v = c0[:, None], c1[:, None], c2[:, None], uu[None, :], vv[None, :]
@@ -540,4 +555,4 @@ def inlier_table(c0: np.ndarray, c1: np.ndarray, c2: np.ndarray, uu: np.ndarray,
         q += np.float32(1.0)
         q *= r2
         np.less(d, q, out=out[a:b])
-    return out
+    return out.astype(np.float32) if dtype == np.float32 else out
