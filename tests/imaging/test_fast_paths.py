@@ -564,3 +564,35 @@ def test_float_inlier_table_scores_equal_the_bool_tables(seed, trials, n, resid,
     assert floats.dtype == np.float32
     np.testing.assert_array_equal(floats != 0, table)
     np.testing.assert_array_equal((floats @ w).view(np.uint32), (table @ w).view(np.uint32))
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 10**6))
+def test_shared_refits_leave_the_fits_unchanged(seed):
+    """The walls' fit and the needle's fit of the same points share their runs' refits: the same curves."""
+    from needlebend.imaging.longitudinal import SegmentSettings
+    from needlebend.imaging.needle_fit import fit_needle
+
+    rng = np.random.default_rng(seed)
+    n = 400
+    u = rng.uniform(0, 380, n)
+    kind = rng.integers(0, 3, n)  # the needle from the entry, a wall across, speckle
+    v = np.where(kind == 0, 30 + 0.1 * u + rng.normal(0, 0.5, n),
+                 np.where(kind == 1, 70 + rng.normal(0, 0.5, n), rng.uniform(0, 96, n)))
+    u[kind == 0] = rng.uniform(0, 200, int((kind == 0).sum()))
+    v[kind == 0] = 30 + 0.1 * u[kind == 0] + rng.normal(0, 0.5, int((kind == 0).sum()))
+    w = rng.uniform(1.5, 6.0, n)
+    s = SegmentSettings()
+
+    def both(refits):
+        walls = fit_needle(u, v, w, 380, s, None, 3.0, judge=lambda c: 1.0, residual_px=2.0, refits=refits)
+        needle = fit_needle(u, v, w, 380, s, (0.0, 30.0), 3.0, judge=lambda c: 1.0, residual_px=2.0, refits=refits)
+        return walls, needle
+
+    shared = {}
+    for a, b in zip(both(None), both(shared)):
+        for ca, cb in zip((a, *a.others), (b, *b.others)):
+            np.testing.assert_array_equal(ca.model.coef, cb.model.coef)
+            np.testing.assert_array_equal(ca.inliers, cb.inliers)
+            assert ca.score == cb.score
+    assert shared  # the runs were fitted through the dict

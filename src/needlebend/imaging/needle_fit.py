@@ -332,6 +332,7 @@ def fit_needle(
     residual_px: float | None = None,
     gap_px: float | None = None,
     lead_px: float | None = None,
+    refits: dict | None = None,
 ) -> Curve:
     """Sequential RANSAC; the needle among the curves (module docstring).
 
@@ -352,8 +353,10 @@ def fit_needle(
     ``residual_px`` overrides ``settings.residual_px`` and ``gap_px`` the
     largest gap along ``u`` within a curve's inliers (default
     ``max(20, 8 radius_px)``); ``lead_px`` the largest distance from a given
-    entry to the first inlier (default the gap). Raises ValueError when
-    no curve qualifies.
+    entry to the first inlier (default the gap). ``refits``: a dict shared by
+    fits of the same ``u, v`` (the walls' and the needle's), holding the
+    least-squares refit of each run (point indices) already fitted. Raises
+    ValueError when no curve qualifies.
     """
     # Kept whole (~90 lines): the sequential RANSAC loop, where each round's budget and the points it
     # removes depend on the best curve so far; it reads as one algorithm.
@@ -415,7 +418,14 @@ def fit_needle(
         remaining = remaining[~near]  # (idx removed, the order kept)
         if run.size < settings.min_inliers:
             continue
-        refit = QuadraticModel.from_estimate(u[run], v[run]) or model
+        key = run.tobytes()
+        if refits is None or key not in refits:
+            fitted = QuadraticModel.from_estimate(u[run], v[run])
+            if refits is not None:
+                refits[key] = fitted
+        else:
+            fitted = refits[key]  # the same points fitted by the other fit of these u, v: the same model
+        refit = fitted or model
         evidence = float(w[run].sum())
         curve = Curve(refit, run, float(u[run].min()), float(u[run].max()), evidence, evidence, idx)
         if judge is not None and _is_needle(curve, extent, -1.0, lead, entry_uv, settings.entry_tolerance_px):

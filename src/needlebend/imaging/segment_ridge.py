@@ -196,19 +196,20 @@ def _spans(geo: _Geometry, curve: Curve) -> bool:
     return curve.u_min - lo <= geo.wall_reach and hi - curve.u_max <= geo.wall_reach
 
 
-def _walls(geo: _Geometry, u, v, w, settings, resid: float, entry_uv) -> list:
+def _walls(geo: _Geometry, u, v, w, settings, resid: float, entry_uv, refits: dict | None = None) -> list:
     """Up to two curves that span the region (walls, skin, the water surface), not through the given entry.
 
     Sequential RANSAC without the entry (through it, every curve fitted
     would pass through the entry and none be a wall); used with a given
     entry to keep a wall from making the needle's curve and to know where it
-    crosses the needle (step 6).
+    crosses the needle (step 6). ``refits``: shared with the needle's fit (:func:`.needle_fit.fit_needle`).
     """
     if u.size < settings.min_inliers:
         return []
     try:
         found = fit_needle(u, v, w, geo.extent, dataclasses.replace(settings, max_curves=2), None, geo.radius_px,
-                           judge=lambda c: float(_spans(geo, c)), residual_px=resid, gap_px=geo.run_gap, lead_px=geo.snap)
+                           judge=lambda c: float(_spans(geo, c)), residual_px=resid, gap_px=geo.run_gap, lead_px=geo.snap,
+                           refits=refits)
     except ValueError:  # none spans the region
         return []
     eu, ev = entry_uv
@@ -432,15 +433,16 @@ def ridge_curve(img, mask, h: float, axis: str, entry_uv, polarity: str, setting
             continue
         border = geo.dist[pts.rows.astype(int), pts.cols.astype(int)] * geo.f
         floor = best[0].score if best is not None else 0.0
-        walls, weight = [], pts.evidence
+        walls, weight, refits = [], pts.evidence, {}
         if entry_uv is not None:  # a wall's points weigh nothing in the fit through the entry
-            walls = _walls(geo, u, v, pts.evidence, settings, resid, entry_uv)
+            walls = _walls(geo, u, v, pts.evidence, settings, resid, entry_uv, refits)
             if walls:
                 weight = pts.evidence.copy()
                 weight[np.concatenate([c.support for c in walls])] = 0.0
         try:
             curve = fit_needle(u, v, weight, geo.extent, settings, entry_uv, geo.radius_px, min_score=floor,
-                               judge=_judge(geo, border, u, entry_uv), residual_px=resid, gap_px=geo.run_gap, lead_px=geo.snap)
+                               judge=_judge(geo, border, u, entry_uv), residual_px=resid, gap_px=geo.run_gap, lead_px=geo.snap,
+                               refits=refits)
         except ValueError:
             reasons.append(f"every {pol} line found hugs the scan region's border or spans it wall to wall"
                            + (" or misses the entry point" if entry_uv is not None else ""))
