@@ -436,7 +436,8 @@ class ImageMeasurement:
         settings = SegmentSettings(needle_radius_m=nd.outer_radius)
         # the insertion's frames are a stream of known size: tell the compiled kernels' tally its numpy work
         # up front, so that a process loads them (~0.25 s) from its second insertion on, where they pay
-        # (~2 ms a frame); counted only frame by frame, a worker of a 10-insertion run would never get there
+        # (~2 ms a frame); counted only frame by frame, a 10-insertion run would never get there (the workers
+        # of simulate_experiment load them as they start: warm_up)
         segment_kernel.compiled(idx.size, CAMERA_SEGMENT_S)
         frames, defl = [], np.full(n, np.nan)
         for j in idx:
