@@ -60,7 +60,6 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import lapack, solve_banded
-from scipy.signal import lfilter, lfiltic
 
 from .._checks import check_in_range, check_nonnegative, check_positive
 from ._bevel import DepthEvaluator, check_bevel, grid_tip_deflection, steady_curvature, tip_forces
@@ -204,6 +203,8 @@ class PathMemoryModel:
         """
         co = self._coefficients(check_positive("k0", self.moduli(k0, k1)[-1], "N/m²"))
         f = np.full(n_steps + 1, float(tip_load))
+        from scipy.signal import lfilter  # here: scipy.signal takes ~0.3 s to import
+
         return lfilter([co.gain], np.concatenate([[1.0], -co.taps]), f)
 
     def flip_effect(self, x, tip_load: float, k0: float, flip_depth: float, side: float, *, response=None,
@@ -406,6 +407,8 @@ def _run(co: _Coefficients, f: np.ndarray) -> np.ndarray:
     for m in range(1, near + 1):
         p[m] = co.near_gain[m - 1] * f[m] + float(co.near_taps[m - 1] @ p[m - 1::-1][:m])
     if n > w:
+        from scipy.signal import lfilter, lfiltic  # here: scipy.signal takes ~0.3 s to import
+
         a = np.concatenate([[1.0], -co.taps])
         zi = lfiltic([co.gain], a, p[w::-1])
         p[w + 1:] = lfilter([co.gain], a, f[w + 1:], zi=zi)[0]
@@ -603,6 +606,8 @@ def _run_rows(rows, f: np.ndarray) -> np.ndarray:
         co, end = row[1], m
         while end + 1 <= n and isinstance(rows[end + 1][0], str) and rows[end + 1][1] is co:
             end += 1
+        from scipy.signal import lfilter, lfiltic  # here: scipy.signal takes ~0.3 s to import
+
         a = np.concatenate([[1.0], -co.taps])
         zi = lfiltic([co.gain], a, p[m - 1::-1][: len(co.taps)])
         p[m:end + 1] = lfilter([co.gain], a, f[m:end + 1], zi=zi)[0]
