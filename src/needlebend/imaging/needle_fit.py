@@ -26,10 +26,28 @@ import numpy as np
 
 from .segment_kernel import inlier_table
 
-try:  # numpy's LAPACK least-squares gufunc, the one np.linalg.lstsq calls (:func:`polyfit2`)
-    from numpy.linalg._umath_linalg import lstsq as _GELSD
-except ImportError:
-    _GELSD = None
+
+def _numpy_gelsd():
+    """numpy's LAPACK least-squares gufunc, the one ``np.linalg.lstsq`` calls, or None.
+
+    A private name of numpy: it is used only if it is there with the signature
+    used here and answers a small problem exactly as ``np.linalg.lstsq`` does;
+    otherwise :func:`polyfit2` and the recentring's solves call numpy's public
+    functions.
+    """
+    try:
+        from numpy.linalg._umath_linalg import lstsq
+
+        a = np.array([[1.0, 0.0], [1.0, 1.0], [1.0, 2.0]])
+        b = np.array([1.0, 2.5, 2.0])
+        rcond = 3 * np.finfo(float).eps
+        x = lstsq(a, b[:, None], rcond, signature="ddd->ddid")[0][:, 0]
+        return lstsq if np.array_equal(x, np.linalg.lstsq(a, b, rcond)[0]) else None
+    except Exception:  # noqa: BLE001 - missing, renamed or another signature: the public functions run
+        return None
+
+
+_GELSD = _numpy_gelsd()
 
 __all__ = ["polyfit2", "QuadraticModel", "Curve", "fit_needle", "arc_length_tip", "arc_table", "border_margin",
            "RANSAC_POINTS", "STOP_PROBABILITY"]

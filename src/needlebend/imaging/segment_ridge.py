@@ -66,16 +66,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage as ndi
 
-from .needle_fit import Curve, QuadraticModel, fit_needle, polyfit2
+from .needle_fit import _GELSD, Curve, QuadraticModel, fit_needle, polyfit2  # _GELSD: numpy's lstsq gufunc or None
 from .region import border_distance
 from .ridge import image_noise, needle_sigmas, reduce, ridge_points, ridge_strength, work_scale
 from .ridge_tip import change_point, tip_profile
 from .segment_kernel import gaussian, sample
-
-try:  # numpy's LAPACK least-squares gufunc, the one np.linalg.lstsq calls (:func:`_lstsq_each`)
-    from numpy.linalg._umath_linalg import lstsq as _GELSD
-except ImportError:
-    _GELSD = None
 
 __all__ = ["RidgeCurve", "ridge_curve", "MIN_EVIDENCE", "MIN_COVERAGE"]
 
