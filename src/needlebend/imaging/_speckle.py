@@ -21,7 +21,6 @@ once numba is loaded (:func:`needlebend.model.kernel.active`, or
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
 
@@ -273,28 +272,15 @@ def _grey_levels(db, dynamic_range, grey, out):
                 o[c] = np.uint8(np.rint(v * 255.0))
 
 
-_forced: list = [None]  # None: the kernel switch decides; True / False: within forced()
+_switch = _kernel.Switch()
+#: ``with forced(True):`` the compiled loops run (where numba is available), ``forced(False)`` numpy and scipy;
+#: for tests and benchmarks that compare the two.
+forced = _switch.forced
 
 
 def _compiled(pixel_planes: int) -> bool:
     """Whether the compiled loops run for filtering ``pixel_planes`` pixels x planes (told to the kernel switch)."""
-    if _forced[0] is not None:
-        return _forced[0] and _kernel.compiled_available()
-    return _kernel.active(pixel_planes * _S_PER_PIXEL_PLANE * _kernel.WORK_THRESHOLD)
-
-
-@contextlib.contextmanager
-def forced(flag: bool):
-    """Within the block the compiled loops run (``True``, where numba is available) or numpy and scipy (``False``).
-
-    For tests and benchmarks that compare the two; both give the same numbers.
-    """
-    saved = _forced[0]
-    _forced[0] = bool(flag)
-    try:
-        yield
-    finally:
-        _forced[0] = saved
+    return _switch(pixel_planes * _S_PER_PIXEL_PLANE)
 
 
 def _gaussian(x: np.ndarray, sigma_px, mode: str = "reflect") -> np.ndarray:

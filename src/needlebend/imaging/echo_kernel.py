@@ -35,7 +35,6 @@ They run once numba is loaded (:func:`needlebend.model.kernel.active`, or
 
 from __future__ import annotations
 
-import contextlib
 import math
 
 import numpy as np
@@ -50,28 +49,15 @@ _S_PER_WINDOW = 3e-4
 #: Longest sum :func:`_pairwise` reproduces (numpy's block: above it numpy splits the sum in halves).
 _BLOCK = 128
 
-_forced: list = [None]  # None: the kernel switch decides; True / False: within forced()
+_switch = _kernel.Switch()
+#: ``with forced(True):`` the compiled loops run (where numba is available), ``forced(False)`` numpy; for tests
+#: and benchmarks that compare the two.
+forced = _switch.forced
 
 
 def compiled() -> bool:
     """Whether the compiled loops run for the next window (one window's work told to the kernel switch)."""
-    if _forced[0] is not None:
-        return _forced[0] and _kernel.compiled_available()
-    return _kernel.active(_S_PER_WINDOW * _kernel.WORK_THRESHOLD)
-
-
-@contextlib.contextmanager
-def forced(flag: bool):
-    """Within the block the compiled loops run (``True``, where numba is available) or numpy (``False``).
-
-    For tests and benchmarks that compare the two; both give the same numbers.
-    """
-    saved = _forced[0]
-    _forced[0] = bool(flag)
-    try:
-        yield
-    finally:
-        _forced[0] = saved
+    return _switch(_S_PER_WINDOW)
 
 
 def fits(geometry) -> bool:

@@ -41,7 +41,6 @@ The kernels:
 
 from __future__ import annotations
 
-import contextlib
 
 import numpy as np
 
@@ -72,7 +71,10 @@ _S_PER_CENTRE_PIXEL = 2e-8
 _CHUNK = 32768
 
 
-_forced: list = [None]  # None: the tally decides; True / False: within forced()
+_switch = _kernel.Switch(python_loops=True)
+#: ``with forced(True):`` the compiled kernels run (without numba, or with ``NEEDLEBEND_KERNEL=python``, their
+#: plain-Python loops), ``forced(False)`` the numpy expressions; for tests and benchmarks that compare the two.
+forced = _switch.forced
 
 
 def compiled(elements: float, seconds_each: float) -> bool:
@@ -82,25 +84,7 @@ def compiled(elements: float, seconds_each: float) -> bool:
     (:data:`~needlebend.model.kernel.WORK_THRESHOLD` of them is ~1 s), unless
     :func:`forced` decides.
     """
-    if _forced[0] is not None:
-        return _forced[0]
-    return _kernel.active(elements * seconds_each * _kernel.WORK_THRESHOLD)
-
-
-@contextlib.contextmanager
-def forced(flag: bool):
-    """Within the block the compiled kernels run (``True``) or the numpy expressions (``False``).
-
-    For tests and benchmarks that compare the two; both give the same values.
-    Without numba (or with ``NEEDLEBEND_KERNEL=python``) ``True`` runs the
-    kernels' plain-Python loops. The lumped model's kernel choice is left alone.
-    """
-    saved = _forced[0]
-    _forced[0] = bool(flag)
-    try:
-        yield
-    finally:
-        _forced[0] = saved
+    return _switch(elements * seconds_each)
 
 
 # ------------------------------------------------------------------ filters

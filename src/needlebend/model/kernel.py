@@ -14,12 +14,13 @@ without importing numba.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib.util
 import os
 import warnings
 
-__all__ = ["jit", "kernel_name", "compiled_available", "active", "load", "preload", "WORK_THRESHOLD"]
+__all__ = ["jit", "kernel_name", "compiled_available", "active", "load", "preload", "Switch", "WORK_THRESHOLD"]
 
 _ENV = "NEEDLEBEND_KERNEL"
 #: Joint steps of Python sweeps (~1 s of work) after which loading numba (~0.3–0.6 s) pays for itself.
@@ -90,6 +91,35 @@ def active(work: float = 0.0) -> bool:
     if _state["forced"] is None:
         _state["forced"] = _wanted() == "numba"
     return load() if _state["forced"] else False
+
+
+class Switch:
+    """One module's choice between its compiled loops and the numpy expressions they stand for.
+
+    ``switch(seconds)`` is True when the compiled loops are to run for work
+    that would take numpy ``seconds`` (told to :func:`active`'s tally), unless
+    :meth:`forced` decides. Forced on where numba is unavailable, the loops
+    run as plain Python if ``python_loops``, else numpy runs.
+    """
+
+    def __init__(self, *, python_loops: bool = False):
+        self._python_loops = python_loops
+        self._forced: bool | None = None
+
+    def __call__(self, seconds: float) -> bool:
+        if self._forced is not None:
+            return self._forced and (self._python_loops or compiled_available())
+        return active(seconds * WORK_THRESHOLD)
+
+    @contextlib.contextmanager
+    def forced(self, flag: bool):
+        """Within the block the compiled loops run (``True``) or numpy (``False``): for tests and benchmarks
+        that compare the two, which give the same numbers. The lumped model's kernel choice is left alone."""
+        saved, self._forced = self._forced, bool(flag)
+        try:
+            yield
+        finally:
+            self._forced = saved
 
 
 def kernel_name() -> str:
